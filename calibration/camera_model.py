@@ -72,7 +72,9 @@ class CameraModel:
         """Apply lens distortion to normalised coordinates."""
         k1, k2, p1, p2, k3, k4, k5, k6 = self._coefficients()
         r2 = xn * xn + yn * yn
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        if k4 or k5 or k6:
+            radial /= 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
         xy = xn * yn
         xd = xn * radial + 2 * p1 * xy + p2 * (r2 + 2 * xn * xn)
         yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xy
@@ -96,12 +98,14 @@ class CameraModel:
         p = np.asarray(points, dtype=float)
         z = p[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(z > 0, 1.0 / z, np.nan)
+            inv = 1.0 / z
+        inv[~(z > 0)] = np.nan
         xd, yd = self.distort(p[..., 0] * inv, p[..., 1] * inv)
         k = self.K
-        u = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
-        v = k[1, 1] * yd + k[1, 2]
-        return np.stack([u, v], axis=-1), z
+        out = np.empty(p.shape[:-1] + (2,))
+        out[..., 0] = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
+        out[..., 1] = k[1, 1] * yd + k[1, 2]
+        return out, z
 
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Normalised, undistorted coordinates ``(x/z, y/z)`` of pixel positions.

@@ -61,29 +61,39 @@ def invert(transform: np.ndarray) -> np.ndarray:
     return out
 
 
+def _rotate_columns(r: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    # Column-wise arithmetic instead of ``pts @ r.T``: for (N, 3) arrays numpy's BLAS call is
+    # many times slower (threading overhead on a 3x3 inner dimension).
+    x, y, z = pts[..., 0:1], pts[..., 1:2], pts[..., 2:3]
+    return x * r[:, 0] + y * r[:, 1] + z * r[:, 2]
+
+
 def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to points of shape (..., 3)."""
+    """Apply a 4x4 transform to points of shape (..., 3); float32 input stays float32."""
     pts = np.asarray(points)
-    r = transform[:3, :3].astype(pts.dtype if pts.dtype.kind == "f" else float)
-    t = transform[:3, 3].astype(r.dtype)
-    return pts @ r.T + t
+    dt = pts.dtype if pts.dtype.kind == "f" else np.float64
+    out = _rotate_columns(transform[:3, :3].astype(dt), pts.astype(dt, copy=False))
+    out += transform[:3, 3].astype(dt)
+    return out
 
 
 def rotate(transform: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """Apply only the rotation of a 4x4 transform to vectors of shape (..., 3)."""
+    """Apply only the rotation of a 4x4 (or 3x3) transform to vectors of shape (..., 3)."""
     v = np.asarray(vectors)
-    return v @ transform[:3, :3].T.astype(v.dtype if v.dtype.kind == "f" else float)
+    dt = v.dtype if v.dtype.kind == "f" else np.float64
+    return _rotate_columns(transform[:3, :3].astype(dt), v.astype(dt, copy=False))
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
     """``world_from_camera`` for an OpenCV camera at ``eye`` looking at ``target``.
 
-    The image's +y (down) is aligned with ``-up`` as far as the view allows.
+    The image's +y (down) is aligned with ``-up`` as far as the view allows,
+    so the world's ``up`` appears at the top of the image.
     """
     eye = np.asarray(eye, dtype=float)
     z = np.asarray(target, dtype=float) - eye
     z /= np.linalg.norm(z)
-    x = np.cross(z, -np.asarray(up, dtype=float))
+    x = np.cross(z, np.asarray(up, dtype=float))
     if np.linalg.norm(x) < 1e-9:
         raise ValueError("look_at: the view direction is parallel to 'up'")
     x /= np.linalg.norm(x)

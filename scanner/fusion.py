@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 import open3d as o3d
+from scipy import ndimage
 
 from calibration import frames
 from calibration.errors import ScannerError
@@ -37,6 +38,18 @@ from scanner.range_scan import RangeScan
 
 _BLOCK_RESOLUTION = 8  # voxels per block edge (Open3D's usual value)
 _DENSE_GRID_LIMIT = 50_000_000  # cells; above this the block set is found by np.unique
+
+
+def _transform(a_from_b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Rigid transform of (N, 3) points to float64, by columns.
+
+    Same result as :func:`calibration.frames.apply`, but without a BLAS matrix
+    product, whose threads make an (N, 3) x (3, 3) product several times slower
+    than this on a busy machine.
+    """
+    p = [points[:, k].astype(np.float64) for k in range(3)]
+    r, t = a_from_b[:3, :3], a_from_b[:3, 3]
+    return np.stack([p[0] * r[i, 0] + p[1] * r[i, 1] + p[2] * r[i, 2] + t[i] for i in range(3)], axis=1)
 
 
 class TsdfVolume:
@@ -85,26 +98,35 @@ class TsdfVolume:
         return int(self._vbg.hashmap().size())
 
     def _blocks_near(self, points: np.ndarray) -> np.ndarray:
-        """Block coordinates of every block meeting the truncation box of any point, (N, 3) int32."""
-        pad = self.truncation_m / self._block_m
-        scaled = points / self._block_m
-        first = np.floor(scaled - pad).astype(np.int64)  # per axis, blocks first..last are spanned
-        last = np.floor(scaled + pad).astype(np.int64)
-        lo = first.min(axis=0)
-        first -= lo
-        last -= lo
-        dims = last.max(axis=0) + 1
-        n = int(np.ceil(2 * pad)) + 1  # the most blocks one box can span per axis
-        offsets = [np.array(d) for d in np.ndindex(n, n, n)]
-        if np.prod(dims) <= _DENSE_GRID_LIMIT:
-            occupied = np.zeros(tuple(dims), dtype=bool)
-            for d in offsets:
-                idx = np.minimum(first + d, last)
-                occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-            coords = np.argwhere(occupied)
-        else:  # a far outlier spread the box: sort-based de-duplication instead
-            coords = np.unique(np.concatenate([np.minimum(first + d, last) for d in offsets]), axis=0)
-        return (coords + lo).astype(np.int32)
+        """Block coordinates of every block meeting the truncation box of any point, (N, 3) int32.
+
+        Points are marked in an occupancy grid of cells at most one truncation
+        distance wide, the grid is dilated by the truncation distance (rounded
+        up to whole cells, so the band is conservative), and the cells are
+        merged into blocks. One scatter of the points plus a small dilation is
+        several times cheaper than scattering every corner of every point's box.
+        """
+        per_block = max(1, int(np.ceil(self._block_m / self.truncation_m)))  # cells per block edge
+        cell_m = self._block_m / per_block
+        reach = int(np.ceil(self.truncation_m / cell_m))
+        cells = np.floor(points / cell_m).astype(np.int64)
+        lo = (cells.min(axis=0) - reach) // per_block * per_block  # grid starts on a block boundary
+        cells -= lo
+        dims = (cells.max(axis=0) + reach) // per_block * per_block + per_block
+        if np.prod(dims) > _DENSE_GRID_LIMIT:  # a far outlier spread the box: sort-based instead
+            near = np.unique(cells, axis=0)
+            offsets = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * 3, indexing="ij"), -1)
+            near = np.unique((near[:, None, :] + offsets.reshape(1, -1, 3)).reshape(-1, 3), axis=0)
+            blocks = np.unique(near // per_block, axis=0)
+        else:
+            grid = np.zeros(tuple(dims), dtype=bool)
+            grid[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+            grid = ndimage.binary_dilation(grid, structure=np.ones((3, 3, 3), dtype=bool),
+                                           iterations=reach)
+            b = dims // per_block
+            grid = grid.reshape(b[0], per_block, b[1], per_block, b[2], per_block).any(axis=(1, 3, 5))
+            blocks = np.argwhere(grid)
+        return (blocks + lo // per_block).astype(np.int32)
 
     def integrate(self, scan: RangeScan) -> int:
         """Fuse one view, using its ``turntable_from_camera`` pose and per-pixel confidence.
@@ -122,10 +144,10 @@ class TsdfVolume:
         usable = scan.valid & (scan.confidence > 0)
         if not usable.any():
             return 0
-        world = frames.apply(scan.turntable_from_camera, scan.points[usable].astype(np.float64))
+        world = _transform(scan.turntable_from_camera, scan.points[usable])
         coords = o3d.core.Tensor(self._blocks_near(world), device=self._device)
         hashmap = self._vbg.hashmap()
-        hashmap.activate(coords)
+        new_buf, is_new = hashmap.activate(coords)
         buf, found = hashmap.find(coords)
         if not bool(found.numpy().all()):
             raise ScannerError("TSDF volume could not allocate its blocks; use a larger voxel_m "
@@ -135,7 +157,7 @@ class TsdfVolume:
         voxel_idx = voxel_idx.numpy().ravel()
 
         cam_from_tt = frames.invert(scan.turntable_from_camera)
-        in_cam = voxel_xyz.astype(np.float64) @ cam_from_tt[:3, :3].T + cam_from_tt[:3, 3]
+        in_cam = _transform(cam_from_tt, voxel_xyz)
         z = in_cam[:, 2]
         ahead = z > 0
         in_cam, z, voxel_idx = in_cam[ahead], z[ahead], voxel_idx[ahead]
@@ -159,6 +181,11 @@ class TsdfVolume:
         # The attribute arrays are fetched after activation: a rehash reallocates them.
         tsdf = self._vbg.attribute("tsdf").numpy().reshape(-1)
         weight = self._vbg.attribute("weight").numpy().reshape(-1)
+        fresh = new_buf.numpy()[is_new.numpy()].astype(np.int64)  # recycled memory: clear it
+        if fresh.size:
+            fresh_voxels = (fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()
+            tsdf[fresh_voxels] = 0.0
+            weight[fresh_voxels] = 0.0
         w_old = weight[idx]
         w_new = w_old + c
         tsdf[idx] = (tsdf[idx] * w_old + d * c) / w_new

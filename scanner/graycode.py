@@ -18,6 +18,8 @@ the Gray-to-binary conversion carried along bit by bit (see
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -123,8 +125,9 @@ class GrayCodeDecoding:
     modulation : (H, W) float32
         ``white - black`` in grey levels.
     column_margin, row_margin : (H, W) float32
-        The weakest bit's ``|pattern - inverse|`` divided by the modulation,
-        in [0, 1]: a per-pixel decoding confidence.
+        The second weakest bit's ``|pattern - inverse|`` divided by the
+        modulation, in [0, 1]: a per-pixel decoding confidence (the weakest
+        bit is the one changing at a nearby stripe boundary).
     """
 
     column: np.ndarray
@@ -146,7 +149,8 @@ class GrayDecodeOptions:
     min_modulation : float
         ``white - black`` below this marks a pixel unlit (shadow, background).
     min_bit_contrast : float
-        A bit whose ``|pattern - inverse|`` is below this makes the pixel invalid.
+        Bits whose ``|pattern - inverse|`` is below this are weak; a pixel with
+        two weak bits is invalid (one is allowed, next to a stripe boundary).
     min_bit_contrast_fraction : float
         ... or below this fraction of the pixel's modulation.
     """
@@ -190,46 +194,103 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
             raise ScannerError("Gray-code frames differ in size or type; all must come from one camera")
     scale = 1.0 if dtype == np.uint8 else 257.0
     by_name = {s.name: i for i, s in enumerate(sequence.specs)}
-    white = np.asarray(frames[by_name["white"]])
-    black = np.asarray(frames[by_name["black"]])
+    axes = []
+    for axis, n in (("col", sequence.width), ("row", sequence.height)):
+        bits = sorted((s for s in sequence.specs if s.axis == axis and not s.inverted), key=lambda s: -s.bit)
+        axes.append((axis, n, [(by_name[s.name], by_name[s.name + "_inv"]) for s in bits]))
+    h, w = shape
+    res = GrayCodeDecoding(
+        column=np.full(shape, -1, np.int32), row=np.full(shape, -1, np.int32),
+        column_valid=np.zeros(shape, bool), row_valid=np.zeros(shape, bool), lit=np.zeros(shape, bool),
+        modulation=np.zeros(shape, np.float32), column_margin=np.zeros(shape, np.float32),
+        row_margin=np.zeros(shape, np.float32))
+    frames = [np.asarray(f) for f in frames]
+    white, black = by_name["white"], by_name["black"]
+
+    def strip(r0: int) -> None:
+        rows = slice(r0, min(r0 + _STRIP_ROWS, h))
+        _decode_rows([f[rows] for f in frames], white, black, axes, options, scale, res, rows)
+
+    starts = range(0, h, _STRIP_ROWS)
+    if len(starts) > 1 and _WORKERS > 1:
+        with ThreadPoolExecutor(_WORKERS) as pool:
+            list(pool.map(strip, starts))
+    else:
+        for r0 in starts:
+            strip(r0)
+    return res
+
+
+# Strips of rows keep every intermediate image in the CPU cache; the OpenCV and numpy calls
+# release the GIL, so strips run in parallel threads.
+_STRIP_ROWS = 64
+_WORKERS = min(4, os.cpu_count() or 1)
+
+
+def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, options: GrayDecodeOptions,
+                 scale: float, res: GrayCodeDecoding, rows: slice) -> None:
+    """Decode one strip of rows into ``res`` (see :func:`decode_gray_code`)."""
+    white, black = frames[white_i], frames[black_i]
+    dtype = white.dtype
+    shape = white.shape
     modulation = cv2.subtract(white, black)  # saturating
     lit = cv2.compare(modulation, options.min_modulation * scale, cv2.CMP_GE)  # 0/255 masks below
-    mid = cv2.addWeighted(white, 0.5, black, 0.5, 0.0)
+    modulation_f = modulation.astype(np.float32)
     # Per-pixel bit threshold: max(absolute, fraction of modulation).
     thr = cv2.max(cv2.multiply(modulation, options.min_bit_contrast_fraction),
                   np.full(shape, math.ceil(options.min_bit_contrast * scale), dtype))
-    modulation_f = modulation.astype(np.float32)
-
-    out = {}
-    for axis, n in (("col", sequence.width), ("row", sequence.height)):
-        bits = sorted((s for s in sequence.specs if s.axis == axis and not s.inverted),
-                      key=lambda s: -s.bit)
-        if not bits:
-            out[axis] = (np.full(shape, -1, np.int32), np.zeros(shape, bool), np.zeros(shape, np.float32))
+    # A pattern and its inverse together light a pixel like the white frame, so their sum stays
+    # near white + black; with a gamma-encoding camera it can rise up to ~1.5x modulation above
+    # black + black for half-lit pixels. Sums outside these bounds mean the pair contradicts itself
+    # (interreflection lighting both, or motion).
+    sum_dtype, cv_sum = (np.uint16, cv2.CV_16U) if dtype == np.uint8 else (np.int32, cv2.CV_32S)
+    base = white.astype(np.float32) + black
+    sum_hi = (base + _SUM_TOLERANCE_HIGH * modulation_f).astype(sum_dtype)
+    sum_lo = np.maximum(base - _SUM_TOLERANCE_LOW * modulation_f - 2.0 * thr, 0).astype(sum_dtype)
+    res.lit[rows] = lit > 0
+    res.modulation[rows] = modulation_f
+    top = np.iinfo(dtype).max
+    for axis, n, pairs in axes:
+        if not pairs:
             continue
-        value = np.zeros(shape, np.uint16 if len(bits) <= 16 else np.uint32)
-        binary = np.zeros(shape, np.uint8)      # current binary bit, 0/255
-        weakest = np.full(shape, np.iinfo(dtype).max, dtype)
-        consistent = lit.copy()
-        for s in bits:
-            pos = np.asarray(frames[by_name[s.name]])
-            neg = np.asarray(frames[by_name[s.name + "_inv"]])
-            # Gray to binary on the fly: b_k = b_(k+1) xor g_k, most significant bit first.
-            cv2.bitwise_xor(binary, cv2.compare(pos, neg, cv2.CMP_GT), dst=binary)
-            np.add(value, value, out=value)
-            np.add(value, binary & 1, out=value, casting="unsafe")
-            cv2.min(weakest, cv2.absdiff(pos, neg), dst=weakest)
-            # A pattern and its inverse must lie on either side of the pixel's mid level.
-            cv2.min(consistent, cv2.bitwise_xor(cv2.compare(pos, mid, cv2.CMP_GT),
-                                                cv2.compare(neg, mid, cv2.CMP_GT)), dst=consistent)
-        cv2.min(consistent, cv2.compare(weakest, thr, cv2.CMP_GE), dst=consistent)
-        if n < (1 << len(bits)):
-            cv2.min(consistent, cv2.compare(value, n, cv2.CMP_LT), dst=consistent)
-        valid = consistent > 0
-        margin = cv2.min(cv2.divide(weakest.astype(np.float32), modulation_f), 1.0)
-        coord = value.astype(np.int32)
+        gray = np.zeros(shape, np.uint16 if len(pairs) <= 16 else np.uint32)
+        weakest = np.full(shape, top, dtype)    # smallest |pattern - inverse| over the bits
+        second = np.full(shape, top, dtype)     # second smallest
+        sum_max = np.zeros(shape, sum_dtype)
+        sum_min = np.full(shape, np.iinfo(sum_dtype).max, sum_dtype)
+        for pos_i, neg_i in pairs:
+            pos, neg = frames[pos_i], frames[neg_i]
+            np.add(gray, gray, out=gray)
+            np.add(gray, cv2.compare(pos, neg, cv2.CMP_GT) & 1, out=gray, casting="unsafe")
+            contrast = cv2.absdiff(pos, neg)
+            cv2.min(second, cv2.max(weakest, contrast), dst=second)
+            cv2.min(weakest, contrast, dst=weakest)
+            total = cv2.add(pos, neg, dtype=cv_sum)
+            cv2.max(sum_max, total, dst=sum_max)
+            cv2.min(sum_min, total, dst=sum_min)
+        # Gray to binary: b = g ^ (g >> 1) ^ (g >> 2) ^ ..., as a parallel prefix.
+        shift = 1
+        while shift < len(pairs):
+            gray ^= gray >> shift
+            shift *= 2
+        # One weak bit is allowed: next to a stripe boundary exactly one Gray bit is ambiguous, and
+        # either reading is the right column or its neighbour (the sub-pixel stage then uses that
+        # bit's zero crossing). Two weak bits mean the code cannot be trusted.
+        ok = cv2.min(lit, cv2.compare(second, thr, cv2.CMP_GE))
+        cv2.min(ok, cv2.compare(sum_max, sum_hi, cv2.CMP_LE), dst=ok)
+        cv2.min(ok, cv2.compare(sum_min, sum_lo, cv2.CMP_GE), dst=ok)
+        if n < (1 << len(pairs)):
+            cv2.min(ok, cv2.compare(gray, n, cv2.CMP_LT), dst=ok)
+        valid = ok > 0
+        coord = gray.astype(np.int32)
         coord[~valid] = -1
-        out[axis] = (coord, valid, margin)
+        if axis == "col":
+            res.column[rows], res.column_valid[rows] = coord, valid
+            res.column_margin[rows] = cv2.min(cv2.divide(second.astype(np.float32), modulation_f), 1.0)
+        else:
+            res.row[rows], res.row_valid[rows] = coord, valid
+            res.row_margin[rows] = cv2.min(cv2.divide(second.astype(np.float32), modulation_f), 1.0)
 
-    (col, col_valid, col_margin), (row, row_valid, row_margin) = out["col"], out["row"]
-    return GrayCodeDecoding(col, row, col_valid, row_valid, lit > 0, modulation_f, col_margin, row_margin)
+
+_SUM_TOLERANCE_HIGH = 0.7
+_SUM_TOLERANCE_LOW = 0.25

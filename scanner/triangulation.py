@@ -40,20 +40,22 @@ class TriangulationOptions:
 
     sigma_col_px: float = 0.3
     sigma_row_px: float = 0.3
-    iterations: int = 3
+    iterations: int = 2
     max_reprojection_px: float = 1.5
     min_angle_deg: float = 3.0
 
 
-def _intersect_plane(normal_p: np.ndarray, rays: np.ndarray, projector_from_camera: np.ndarray) -> np.ndarray:
-    """Depth along ``rays`` (camera frame) of the projector-frame planes through its centre with ``normal_p``."""
+def _column_plane_depth(a: np.ndarray, rays: np.ndarray, projector_from_camera: np.ndarray) -> np.ndarray:
+    """Depth along camera ``rays`` of their intersection with the projector planes ``x/z = a``.
+
+    The plane has normal ``n = (1, 0, -a)`` in the projector frame; in the camera
+    frame ``R^T n = R[0] - a R[2]`` and the plane's offset is ``n . t``.
+    """
     r = projector_from_camera[:3, :3]
     t = projector_from_camera[:3, 3]
-    n_cam = normal_p @ r          # (N, 3): R^T n for each row
-    denom = np.einsum("ij,ij->i", n_cam, rays)
-    num = -(normal_p @ t)
+    denom = rays @ r[0] - a * (rays @ r[2])
     with np.errstate(divide="ignore", invalid="ignore"):
-        return num / denom
+        return -(t[0] - a * t[2]) / denom
 
 
 def triangulate(camera: CameraModel, projector: CameraModel, camera_from_projector: np.ndarray,
@@ -91,25 +93,29 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
 
     # Initial depth: the column plane x/z = a of the undistorted projector pixel.
     ab = projector.undistort_pixels(np.stack([u, v_guess], axis=-1))
-    normal = np.stack([np.ones_like(u), np.zeros_like(u), -ab[:, 0]], axis=-1)
-    lam = _intersect_plane(normal, rays, projector_from_camera)
+    lam = _column_plane_depth(ab[:, 0], rays, projector_from_camera)
 
     wu = 1.0 / options.sigma_col_px**2
     wv = np.where(has_v, 1.0 / options.sigma_row_px**2, 0.0)
-    r_pc, t_pc = projector_from_camera[:3, :3], projector_from_camera[:3, 3]
-    ray_p = rays @ r_pc.T
+    t_pc = projector_from_camera[:3, 3]
+    ray_p = frames.rotate(projector_from_camera, rays)
 
     def residual(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         uv, _ = projector.project(depth[:, None] * ray_p + t_pc)
         return uv[:, 0] - u, np.where(has_v, uv[:, 1] - v_guess, 0.0)
 
-    for _ in range(options.iterations):
-        eu, ev = residual(lam)
-        step = 1e-6 * np.maximum(np.abs(lam), 1e-3)
-        eu2, ev2 = residual(lam + step)
-        ju, jv = (eu2 - eu) / step, (ev2 - ev) / step
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = lam - (wu * ju * eu + wv * jv * ev) / (wu * ju * ju + wv * jv * jv)
+    # Gauss-Newton with the derivative taken once at the start (the chord method): the
+    # reprojection is nearly linear in depth over the small corrections involved.
+    eu, ev = residual(lam)
+    step = 1e-6 * np.maximum(np.abs(lam), 1e-3)
+    eu2, ev2 = residual(lam + step)
+    ju, jv = (eu2 - eu) / step, (ev2 - ev) / step
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = 1.0 / (wu * ju * ju + wv * jv * jv)
+    for i in range(options.iterations):
+        if i:
+            eu, ev = residual(lam)
+        lam = lam - (wu * ju * eu + wv * jv * ev) * gain
     eu, ev = residual(lam)
     err = np.sqrt(eu**2 + np.where(has_v, ev**2, 0.0))
 
@@ -147,35 +153,33 @@ def estimate_normals(points: np.ndarray, valid: np.ndarray, *, max_jump_ratio: f
     """Normals of an organised point grid from central differences, oriented towards the sensor.
 
     Neighbours whose depth differs by more than ``max_jump_ratio`` times the
-    depth (a discontinuity) are not used; pixels without usable neighbours in
-    both directions get a zero normal.
+    depth (a discontinuity) are not used; a pixel missing usable neighbours in
+    a direction uses the one-sided difference, and gets a zero normal if it has
+    none.
     """
-    p = np.where(valid[..., None], points, np.nan).astype(np.float64)
-    z = p[..., 2]
+    p = np.where(valid[..., None], points, np.nan).astype(np.float32)
 
     def diff(axis: int) -> np.ndarray:
-        fwd = np.roll(p, -1, axis=axis) - p
-        bwd = p - np.roll(p, 1, axis=axis)
-        zf = np.abs(np.roll(z, -1, axis=axis) - z)
-        zb = np.abs(z - np.roll(z, 1, axis=axis))
-        lim = max_jump_ratio * z
-        fwd[~(zf <= lim)] = np.nan
-        bwd[~(zb <= lim)] = np.nan
-        last = [slice(None)] * 3
-        last[axis] = -1
-        fwd[tuple(last)] = np.nan          # np.roll wraps around: no neighbour past the border
-        last[axis] = 0
-        bwd[tuple(last)] = np.nan
-        # Central where both exist, else one-sided.
-        d = np.where(np.isfinite(fwd) & np.isfinite(bwd), 0.5 * (fwd + bwd), np.where(np.isfinite(fwd), fwd, bwd))
-        return d
+        a = np.moveaxis(p, axis, 0)
+        step = a[1:] - a[:-1]                             # difference between neighbours i+1 and i
+        z = a[:-1, ..., 2]
+        step[~(np.abs(step[..., 2]) <= max_jump_ratio * z)] = np.nan
+        nanrow = np.full((1,) + step.shape[1:], np.nan, np.float32)
+        fwd = np.concatenate([step, nanrow])              # p[i+1] - p[i]
+        bwd = np.concatenate([nanrow, step])              # p[i] - p[i-1]
+        d = 0.5 * (fwd + bwd)
+        only_f = np.isnan(d) & ~np.isnan(fwd)
+        d[only_f] = fwd[only_f]
+        only_b = np.isnan(d) & ~np.isnan(bwd)
+        d[only_b] = bwd[only_b]
+        return np.moveaxis(d, 0, axis)
 
     dx, dy = diff(1), diff(0)
     n = np.cross(dx, dy)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    norm = np.sqrt(np.einsum("hwc,hwc->hw", n, n))[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
-        n = n / norm
+        n /= norm
     flip = np.einsum("hwc,hwc->hw", n, p) > 0
     n[flip] *= -1
     n[~np.isfinite(n).all(axis=-1)] = 0
-    return n.astype(np.float32)
+    return n

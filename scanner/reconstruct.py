@@ -1,0 +1,165 @@
+"""Offline reconstruction of a captured turntable session, stage by stage through files.
+
+Stages and what they leave in the session folder:
+
+1. ``scans/view_NNN.npz``: one range scan per view (decode, triangulate, crop),
+   posed from the reported turntable angle;
+2. ``poses.json``: the poses refined by ICP and a pose graph;
+3. ``mesh.ply``: TSDF fusion, marching cubes, cleaning.
+
+Each stage reads only what the previous ones wrote, so any of them can be rerun
+alone without the hardware.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from calibration.atomic_io import write_text_atomic
+from calibration.errors import ScannerError
+from calibration.rig_calibration import RigCalibration
+from scanner import meshing
+from scanner.capture import ViewRecord, load_view_frames
+from scanner.fusion import TsdfVolume
+from scanner.graycode import GrayCodeSequence
+from scanner.ply import write_ply
+from scanner.range_scan import RangeScan
+from scanner.registration import RegistrationOptions, RegistrationResult, register_views
+from scanner.structured_light import ViewOptions, ViewProducts, process_view
+from scanner.working_volume import WorkingVolume
+
+log = logging.getLogger(__name__)
+
+MESH_FRAME_COMMENT = "frame: turntable (origin on the rotation axis at the platform surface, +z up the axis)"
+
+
+@dataclass(frozen=True)
+class ReconstructOptions:
+    """Settings of the reconstruction stages.
+
+    Attributes
+    ----------
+    voxel_m : float
+        TSDF voxel size.
+    view : ViewOptions
+    registration : RegistrationOptions or None
+        None skips the refinement (poses from the turntable angles only).
+    min_component_fraction : float
+        Mesh pieces smaller than this fraction of the largest are removed.
+    """
+
+    voxel_m: float = 0.001
+    view: ViewOptions = ViewOptions()
+    registration: RegistrationOptions | None = field(default_factory=RegistrationOptions)
+    min_component_fraction: float = 0.05
+
+
+@dataclass(eq=False)
+class Reconstruction:
+    """What the stages produced (also on disk)."""
+
+    scans: list[RangeScan]
+    registration: RegistrationResult | None
+    vertices: np.ndarray
+    triangles: np.ndarray
+    normals: np.ndarray
+    mesh_stats: object
+    first_view: ViewProducts | None
+    timings_s: dict[str, float]
+    stage_s_per_view: dict[str, list[float]]
+
+
+def build_scans(session: Path, records: list[ViewRecord], sequence: GrayCodeSequence,
+                calibration: RigCalibration, volume: WorkingVolume, options: ReconstructOptions, *,
+                progress: bool = True, timings: dict[str, list[float]] | None = None):
+    """Stage 1: a range scan per view, written to ``scans/``. Returns the scans and view 0's products."""
+    scans, first = [], None
+    for rec in tqdm(records, desc="decode+triangulate", unit="view", disable=not progress, leave=False):
+        t0 = time.perf_counter()
+        frames = load_view_frames(session, rec)
+        t1 = time.perf_counter()
+        products = process_view(frames, sequence, calibration, rec.angle_deg, volume=volume,
+                                options=options.view)
+        t2 = time.perf_counter()
+        products.scan.save(session / "scans" / f"view_{rec.index:03d}.npz")
+        if timings is not None:
+            timings.setdefault("load_frames", []).append(t1 - t0)
+            for k, v in products.timings_s.items():
+                timings.setdefault(k, []).append(v)
+        if first is None:
+            first = products
+        if products.scan.count == 0:
+            log.warning("view %d produced no points inside the working volume", rec.index)
+        scans.append(products.scan)
+    if sum(s.count for s in scans) == 0:
+        raise ScannerError("no view produced any 3D points inside the working volume: is the object lit by "
+                           "the projector and inside the working volume, and the calibration right?")
+    return scans, first
+
+
+def register(session: Path, scans: list[RangeScan], options: ReconstructOptions) -> RegistrationResult | None:
+    """Stage 2: refine the view poses; writes ``poses.json``."""
+    if options.registration is None:
+        poses = [s.turntable_from_camera for s in scans]
+        result = None
+    else:
+        result = register_views(scans, options=options.registration)
+        poses = result.poses
+    write_text_atomic(session / "poses.json", json.dumps(
+        {"frame": "turntable_from_camera per view", "poses": [np.asarray(p).tolist() for p in poses]}, indent=1))
+    return result
+
+
+def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool = True,
+         timings: dict[str, list[float]] | None = None):
+    """Stage 3: TSDF fusion and meshing."""
+    volume = TsdfVolume(voxel_m=options.voxel_m)
+    for scan in tqdm(scans, desc="fuse", unit="view", disable=not progress, leave=False):
+        t0 = time.perf_counter()
+        volume.integrate(scan)
+        if timings is not None:
+            timings.setdefault("integrate", []).append(time.perf_counter() - t0)
+    v, f = volume.extract_mesh()
+    if len(f) == 0:
+        raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
+                           "check the calibration and that the object is lit")
+    return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction)
+
+
+def reconstruct(session: Path, records: list[ViewRecord], sequence: GrayCodeSequence,
+                calibration: RigCalibration, volume: WorkingVolume, *,
+                options: ReconstructOptions = ReconstructOptions(), progress: bool = True,
+                mesh_comments: tuple[str, ...] = ()) -> Reconstruction:
+    """Run all stages on a captured session and write ``mesh.ply``."""
+    timings: dict[str, float] = {}
+    per_view: dict[str, list[float]] = {}
+    t = time.perf_counter()
+    scans, first = build_scans(session, records, sequence, calibration, volume, options,
+                               progress=progress, timings=per_view)
+    timings["scans"] = time.perf_counter() - t
+    t = time.perf_counter()
+    reg = register(session, scans, options)
+    if reg is not None:
+        scans = reg.apply(scans)
+    timings["registration"] = time.perf_counter() - t
+    t = time.perf_counter()
+    mesh = fuse(scans, options, progress=progress, timings=per_view)
+    timings["fusion_meshing"] = time.perf_counter() - t
+    t = time.perf_counter()
+    write_ply(session / "mesh.ply", mesh.vertices, mesh.triangles, mesh.normals,
+              comments=["scanner " + _version(), *mesh_comments])
+    timings["export"] = time.perf_counter() - t
+    return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
+                          timings, per_view)
+
+
+def _version() -> str:
+    from scanner import __version__
+    return __version__

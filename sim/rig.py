@@ -1,0 +1,117 @@
+"""Building the simulated rig (the ``sim`` backend of the ``scanner.rigs`` entry points)."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+
+from drivers.rig import Rig
+from sim.camera import SimCamera
+from sim.clock import VirtualClock
+from sim.errors import SimConfigError
+from sim.ground_truth import SimGroundTruth
+from sim.laser import SimLineLaser
+from sim.objects import builtin_object
+from sim.placement import load_object_mesh, place_object
+from sim.projector import SimProjector
+from sim.render import Renderer
+from sim.rig_config import SimRigConfig
+from sim.turntable import SimTurntable
+from sim.world import World
+
+log = logging.getLogger(__name__)
+
+
+def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
+    """``config`` with fields replaced; numbers given as strings (from a command line) are converted."""
+    if not overrides:
+        return config
+    names = {f.name for f in dataclasses.fields(SimRigConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise SimConfigError(f"unknown option(s) {', '.join(unknown)} for the sim rig; "
+                             f"valid options: {', '.join(sorted(names))}")
+    values = {}
+    for name, value in overrides.items():
+        default = getattr(config, name)
+        if isinstance(value, str) and isinstance(default, (int, float)):
+            try:
+                value = type(default)(value)
+            except ValueError:
+                raise SimConfigError(f"sim rig option {name}={value!r} is not a number; "
+                                     f"give e.g. {name}={default!r}") from None
+        values[name] = value
+    try:
+        return dataclasses.replace(config, **values)
+    except (TypeError, ValueError) as e:
+        raise SimConfigError(f"bad option for the sim rig: {e}") from None
+
+
+def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str = "z", seed: int = 0,
+                       camera_width: int | None = None, config: SimRigConfig | None = None,
+                       **overrides) -> Rig:
+    """A simulated structured-light turntable rig (devices not yet opened).
+
+    Parameters
+    ----------
+    object_path : path-like, optional
+        A .ply, .obj or .stl mesh in metres; the built-in vase when omitted.
+    up : {"z", "y"}
+        The mesh's up axis.
+    seed : int
+        Seeds sensor noise and turntable errors; equal seeds give identical runs.
+    camera_width : int, optional
+        Render the camera at this width (same optics, e.g. 320 for tests).
+    config : SimRigConfig, optional
+        The rig design; defaults to :class:`SimRigConfig` ().
+    **overrides
+        Fields of :class:`SimRigConfig` to change (e.g. ``ambient=0.1``).
+
+    Returns
+    -------
+    Rig
+        ``calibration`` is the true calibration standing in for a factory
+        calibration; ``ground_truth`` is a :class:`SimGroundTruth`.
+
+    Raises
+    ------
+    SimObjectError
+        The object mesh cannot be loaded or does not fit the working volume.
+    SimConfigError
+        An override is not a field of :class:`SimRigConfig` or has a bad value.
+    """
+    config = _with_overrides(config or SimRigConfig(), overrides)
+    if not (isinstance(seed, int) and seed >= 0):
+        raise SimConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    if camera_width is not None:
+        if int(camera_width) < 16:
+            raise SimConfigError(f"camera_width must be at least 16 pixels, got {camera_width}")
+        config = config.scaled(int(camera_width))
+    if object_path is None:
+        vertices, triangles = builtin_object()
+    else:
+        vertices, triangles = load_object_mesh(object_path)
+    vertices, triangles, object_from_input = place_object(
+        vertices, triangles, up=up, working_radius_m=config.working_radius_m,
+        working_height_m=config.working_height_m,
+        source=None if object_path is None else str(object_path))
+    world = World(vertices, triangles, config)
+    clock = VirtualClock()
+    renderer = Renderer(world)
+    turntable = SimTurntable(world, clock, seed=seed)
+    camera = SimCamera(renderer, clock, seed=seed, exposure_s=config.camera_exposure_s,
+                       gain=config.camera_gain)
+    description = {
+        "backend": "sim",
+        "object": "builtin vase" if object_path is None else str(object_path),
+        "object_triangles": int(len(triangles)),
+        "seed": int(seed),
+        "camera": f"{renderer.camera.width}x{renderer.camera.height}",
+        "projector": f"{config.projector_width}x{config.projector_height}",
+    }
+    log.info("simulated rig: %s", description)
+    return Rig(camera=camera, projector=SimProjector(world, clock), turntable=turntable,
+               laser=SimLineLaser(world), calibration=config.true_calibration(),
+               ground_truth=SimGroundTruth(world, renderer, turntable, object_from_input),
+               description=description)

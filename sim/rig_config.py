@@ -1,0 +1,147 @@
+"""The simulated rig's design: geometry, optics, photometry and mechanics.
+
+Defaults describe a desktop structured-light turntable scanner: a 1280x1024
+camera 0.6 m from a point 0.12 m up the turntable axis, 27 deg above the
+platform, a 1024x768 projector 0.22 m to the camera's right aimed at the same
+point (about 21 deg triangulation angle), both with mild lens distortion. The
+working volume (a cylinder of radius 0.12 m and height 0.26 m about the axis)
+fills most of the camera image.
+
+The *rig frame* used here is the turntable frame at a true angle of zero. The
+simulated turntable starts at true = reported = 0, so it equals the base frame
+of :mod:`calibration.frames` until the turntable is homed elsewhere.
+
+Photometry: irradiance is relative to the projector's full white at the
+working distance (``projector_peak``); ``ambient`` adds a uniform,
+unshadowed fraction of it. The camera's sensitivity is derived so that full
+white on albedo 0.75 at normal incidence at the working distance, with the
+default exposure and gain 1, reads ``reference_level`` of full scale after
+gamma encoding (so scenes are realistically exposed, with some saturation
+headroom).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration import frames
+from calibration.camera_model import CameraModel
+from calibration.rig_calibration import RigCalibration
+
+
+@dataclass(frozen=True)
+class SimRigConfig:
+    """Everything the simulator needs to know about the rig (metres, degrees, seconds).
+
+    Use :func:`dataclasses.replace` (or :meth:`scaled`) for variants; the
+    object is immutable so devices can share it.
+    """
+
+    # Camera (native sensor; ``camera_scale`` renders at a fraction of it with the same optics).
+    camera_width: int = 1280
+    camera_height: int = 1024
+    camera_scale: float = 1.0
+    camera_hfov_deg: float = 42.0
+    camera_principal_offset_px: tuple[float, float] = (4.5, -3.0)
+    camera_dist: tuple[float, ...] = (-0.05, 0.02, 4e-4, -3e-4, 0.0)
+    camera_distance_m: float = 0.6
+    camera_elevation_deg: float = 27.0
+    target_height_m: float = 0.12
+    # Projector, to the camera's right and aimed at the same target.
+    projector_width: int = 1024
+    projector_height: int = 768
+    projector_hfov_deg: float = 46.0
+    projector_dist: tuple[float, ...] = (-0.02, 0.005, -2e-4, 1e-4, 0.0)
+    baseline_m: float = 0.22
+    # Working volume and platform (a disc with its top at z = 0).
+    working_radius_m: float = 0.12
+    working_height_m: float = 0.26
+    platform_radius_m: float = 0.15
+    platform_thickness_m: float = 0.02
+    # Photometry.
+    projector_peak: float = 1.0
+    projector_gamma: float = 1.0
+    projector_blur_px: float = 0.7
+    ambient: float = 0.03
+    object_albedo: float = 0.75
+    platform_albedo: float = 0.35
+    camera_blur_px: float = 0.5
+    full_well_e: float = 8000.0
+    read_noise_e: float = 8.0
+    gamma: float = 1 / 2.2
+    bit_depth: int = 8
+    camera_exposure_s: float = 0.02
+    camera_gain: float = 1.0
+    reference_level: float = 0.78
+    # Mechanics and timing.
+    angle_error_std_deg: float = 0.05
+    backlash_deg: float = 0.1
+    turntable_speed_deg_s: float = 30.0
+    turntable_settle_s: float = 0.2
+    camera_readout_s: float = 0.03
+    projector_latency_s: float = 2 / 60
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.bit_depth <= 16:
+            raise ValueError(f"bit_depth must be in 1..16, got {self.bit_depth}")
+        for name in ("camera_scale", "full_well_e", "camera_exposure_s", "camera_distance_m",
+                     "reference_level", "gamma"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+    def scaled(self, camera_width: int) -> "SimRigConfig":
+        """The same rig with the camera rendered ``camera_width`` pixels wide (same optics)."""
+        return dataclasses.replace(self, camera_scale=camera_width / self.camera_width)
+
+    # Models and poses.
+    def camera_model(self) -> CameraModel:
+        """The camera's true intrinsics at the rendered resolution."""
+        native = CameraModel.from_fov(self.camera_width, self.camera_height,
+                                      hfov_deg=self.camera_hfov_deg, dist=np.array(self.camera_dist))
+        native.K[0, 2] += self.camera_principal_offset_px[0]
+        native.K[1, 2] += self.camera_principal_offset_px[1]
+        return native if self.camera_scale == 1.0 else native.scaled(self.camera_scale)
+
+    def projector_model(self) -> CameraModel:
+        """The projector's true intrinsics (an inverse camera)."""
+        return CameraModel.from_fov(self.projector_width, self.projector_height,
+                                    hfov_deg=self.projector_hfov_deg, dist=np.array(self.projector_dist))
+
+    def target(self) -> np.ndarray:
+        """The point on the axis both devices look at, in the rig frame."""
+        return np.array([0.0, 0.0, self.target_height_m])
+
+    def _rig_from_camera(self) -> np.ndarray:
+        e = np.deg2rad(self.camera_elevation_deg)
+        eye = self.target() + self.camera_distance_m * np.array([0.0, -np.cos(e), np.sin(e)])
+        return frames.look_at(eye, self.target())
+
+    def _rig_from_projector(self) -> np.ndarray:
+        right = self._rig_from_camera()[:3, 0]
+        eye = self._rig_from_camera()[:3, 3] + self.baseline_m * right
+        return frames.look_at(eye, self.target())
+
+    def camera_from_base(self) -> np.ndarray:
+        """The rig frame (turntable at true angle 0) to the camera frame."""
+        return frames.invert(self._rig_from_camera())
+
+    def camera_from_projector(self) -> np.ndarray:
+        return frames.invert(self._rig_from_camera()) @ self._rig_from_projector()
+
+    def projector_working_distance_m(self) -> float:
+        """Projector centre to target; the distance at which irradiance is ``projector_peak``."""
+        return float(np.linalg.norm(self._rig_from_projector()[:3, 3] - self.target()))
+
+    def true_calibration(self) -> RigCalibration:
+        return RigCalibration(camera=self.camera_model(), projector=self.projector_model(),
+                              camera_from_projector=self.camera_from_projector(),
+                              camera_from_base=self.camera_from_base(), source="simulated-truth")
+
+    # Photometry.
+    def sensitivity_e_per_s(self) -> float:
+        """Photo-electrons per second for unit relative radiance (albedo x irradiance)."""
+        linear = self.reference_level ** (1.0 / self.gamma)
+        return linear * self.full_well_e / (0.75 * (1.0 + self.ambient) * self.camera_exposure_s)

@@ -1,0 +1,26 @@
+"""Shared fixtures for the simulator tests: small, fast rigs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from sim.rig import open_simulated_rig
+
+sys.path.insert(0, str(Path(__file__).parent))   # for tests_sim_helpers
+
+
+@pytest.fixture
+def make_rig():
+    """Factory for a 320x256 simulated rig; keyword options go to open_simulated_rig."""
+    def make(**options):
+        options.setdefault("camera_width", 320)
+        return open_simulated_rig(**options)
+    return make
+
+
+@pytest.fixture
+def rig(make_rig):
+    return make_rig()
