@@ -24,24 +24,17 @@ class _Parser(argparse.ArgumentParser):
                   if " " in self.prog else f"scanner: error: {message} (see 'scanner --help')\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
-    return v
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must not be negative, got {v}")
-    return v
+def _int_at_least(minimum: int):
+    """An argparse type: a whole number not below ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {v}")
+        return v
+    return parse
 
 
 def _positive_float(text: str) -> float:
@@ -67,13 +60,27 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--object", type=Path, default=None,
                       help="object mesh (PLY, OBJ or STL, in metres); default: a built-in object")
     demo.add_argument("--up", choices=("z", "y"), default="z", help="the mesh's up axis (default z)")
-    demo.add_argument("--views", type=_positive_int, default=16, help="turntable views (default 16, at least 3)")
-    demo.add_argument("--seed", type=_non_negative_int, default=0, help="simulation seed (default 0)")
-    demo.add_argument("--camera-width", type=_positive_int, default=None,
+    demo.add_argument("--views", type=_int_at_least(3), default=16, help="turntable views (default 16, at least 3)")
+    demo.add_argument("--seed", type=_int_at_least(0), default=0, help="simulation seed (default 0)")
+    demo.add_argument("--camera-width", type=_int_at_least(32), default=None,
                       help="simulated camera width in pixels (default 1280; same optics at any width)")
     demo.add_argument("--voxel-mm", type=_positive_float, default=None,
                       help="fusion voxel size in mm (default: from the camera's resolution)")
+    demo.add_argument("--rig-option", action="append", default=[], metavar="NAME=VALUE",
+                      help="change a setting of the simulated rig, e.g. backlash_deg=0.5 (repeatable)")
+    demo.add_argument("--no-registration", action="store_true",
+                      help="trust the turntable's reported angles (skip ICP refinement)")
     return parser
+
+
+def _rig_options(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ScannerError(f"--rig-option expects NAME=VALUE, got {item!r}")
+        out[name.strip()] = value.strip()
+    return out
 
 
 def _setup_logging(verbosity: int) -> None:
@@ -84,8 +91,6 @@ def _setup_logging(verbosity: int) -> None:
 def _run_demo(args: argparse.Namespace) -> int:
     from scanner.demo import DemoOptions, run_demo
 
-    if args.views < 3:
-        raise ScannerError(f"--views must be at least 3 to go round the object, got {args.views}")
     if args.views > 720:
         raise ScannerError(f"--views must be at most 720, got {args.views}")
     if args.out.exists() and not args.out.is_dir():
@@ -94,7 +99,9 @@ def _run_demo(args: argparse.Namespace) -> int:
         raise ScannerError(f"object file {args.object} does not exist; give the path of a PLY, OBJ or STL mesh")
     report = run_demo(DemoOptions(out_dir=args.out, object_path=args.object, up=args.up, views=args.views,
                                   seed=args.seed, camera_width=args.camera_width,
-                                  voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0))
+                                  voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
+                                  rig_options=_rig_options(args.rig_option),
+                                  register=not args.no_registration))
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']})")

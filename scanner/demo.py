@@ -13,7 +13,7 @@ import json
 import logging
 import platform
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,10 @@ class DemoOptions:
     voxel_m : float or None
         Fusion voxel size; None picks one from the camera resolution.
     progress : bool
+    rig_options : dict
+        Settings of the simulated rig to change (e.g. ``{"backlash_deg": 0.5}``).
+    register : bool
+        Refine the view poses by ICP (False: trust the turntable's angles).
     """
 
     out_dir: Path
@@ -63,6 +67,8 @@ class DemoOptions:
     camera_width: int | None = None
     voxel_m: float | None = None
     progress: bool = True
+    rig_options: dict = field(default_factory=dict)
+    register: bool = True
 
 
 def _default_voxel_m(camera_width: int) -> float:
@@ -77,7 +83,7 @@ def run_demo(options: DemoOptions) -> dict:
     timings: dict[str, float] = {}
     plan = TurntablePlan(views=options.views)
     rig = open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                   camera_width=options.camera_width)
+                   camera_width=options.camera_width, **options.rig_options)
     if rig.projector is None or rig.turntable is None or rig.calibration is None:
         raise ScannerError("the demo needs a rig with a projector, a turntable and a calibration")
     calibration = rig.calibration
@@ -113,6 +119,8 @@ def run_demo(options: DemoOptions) -> dict:
 
     voxel_m = options.voxel_m or _default_voxel_m(calibration.camera.width)
     recon_options = ReconstructOptions(voxel_m=voxel_m)
+    if not options.register:
+        recon_options = replace(recon_options, registration=None)
     result = reconstruct(out, records, sequence, calibration, volume, options=recon_options,
                          progress=options.progress)
     timings.update(result.timings_s)
@@ -149,7 +157,8 @@ def _check_session(out: Path, options: DemoOptions) -> None:
     """Refuse to resume a folder captured with other settings (its frames would be mixed)."""
     manifest = out / "session.json"
     settings = {"object": str(options.object_path) if options.object_path else None, "up": options.up,
-                "views": options.views, "seed": options.seed, "camera_width": options.camera_width}
+                "views": options.views, "seed": options.seed, "camera_width": options.camera_width,
+                "rig_options": options.rig_options}
     if manifest.exists():
         old = json.loads(manifest.read_text()).get("settings")
         if old != settings:

@@ -29,6 +29,7 @@ from scanner import meshing
 from scanner.capture import ViewRecord, load_view_frames
 from scanner.fusion import TsdfVolume
 from scanner.graycode import GrayCodeSequence
+from scanner.platform_closure import close_on_platform
 from scanner.ply import write_ply
 from scanner.range_scan import RangeScan
 from scanner.registration import RegistrationOptions, RegistrationResult, register_views
@@ -36,8 +37,6 @@ from scanner.structured_light import ViewOptions, ViewProducts, process_view
 from scanner.working_volume import WorkingVolume
 
 log = logging.getLogger(__name__)
-
-MESH_FRAME_COMMENT = "frame: turntable (origin on the rotation axis at the platform surface, +z up the axis)"
 
 
 @dataclass(frozen=True)
@@ -53,12 +52,27 @@ class ReconstructOptions:
         None skips the refinement (poses from the turntable angles only).
     min_component_fraction : float
         Mesh pieces smaller than this fraction of the largest are removed.
+    weight_threshold : float
+        Voxels with less fused confidence than this are not meshed. Low: a
+        surface seen only at grazing angles by a few views is still the best
+        estimate there is; outliers are removed as small pieces.
+    close_on_platform : bool
+        Close the open bottom with a skirt and a cap on the platform plane
+        (:mod:`scanner.platform_closure`).
+    max_rim_height_m : float
+        Only rims entirely below this height are closed on the platform.
+    max_hole_radius_m : float or None
+        Other holes up to this radius are filled (None: leave them open).
     """
 
     voxel_m: float = 0.001
     view: ViewOptions = ViewOptions()
     registration: RegistrationOptions | None = field(default_factory=RegistrationOptions)
     min_component_fraction: float = 0.05
+    weight_threshold: float = 0.1
+    close_on_platform: bool = True
+    max_rim_height_m: float = 0.03
+    max_hole_radius_m: float | None = 0.05
 
 
 @dataclass(eq=False)
@@ -126,11 +140,16 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
         volume.integrate(scan)
         if timings is not None:
             timings.setdefault("integrate", []).append(time.perf_counter() - t0)
-    v, f = volume.extract_mesh()
+    v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
     if len(f) == 0:
         raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
                            "check the calibration and that the object is lit")
-    return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction)
+    v, f, _ = meshing.remove_small_components(v, f, min_area_fraction=options.min_component_fraction)
+    if options.close_on_platform:
+        v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=options.max_rim_height_m)
+        log.info("closed %d rim(s) on the platform", closed)
+    return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+                              max_hole_radius_m=options.max_hole_radius_m)
 
 
 def reconstruct(session: Path, records: list[ViewRecord], sequence: GrayCodeSequence,
