@@ -116,18 +116,17 @@ class GrayCodeDecoding:
 
     Attributes
     ----------
-    column, row : (H, W) int32
+    column, row : (H, W) int16
         Decoded projector column / row index; -1 where invalid.
     column_valid, row_valid : (H, W) bool
     lit : (H, W) bool
         The projector's white frame is clearly brighter than its black frame
         (not in shadow, not background).
-    modulation : (H, W) float32
+    modulation : (H, W) array of the frames' dtype
         ``white - black`` in grey levels.
-    column_margin, row_margin : (H, W) float32
-        The second weakest bit's ``|pattern - inverse|`` divided by the
-        modulation, in [0, 1]: a per-pixel decoding confidence (the weakest
-        bit is the one changing at a nearby stripe boundary).
+    column_contrast, row_contrast : (H, W) array of the frames' dtype
+        The second weakest bit's ``|pattern - inverse|`` (the weakest bit is
+        the one changing at a nearby stripe boundary).
     """
 
     column: np.ndarray
@@ -136,8 +135,22 @@ class GrayCodeDecoding:
     row_valid: np.ndarray
     lit: np.ndarray
     modulation: np.ndarray
-    column_margin: np.ndarray
-    row_margin: np.ndarray
+    column_contrast: np.ndarray
+    row_contrast: np.ndarray
+
+    def _margin(self, contrast: np.ndarray) -> np.ndarray:
+        m = self.modulation.astype(np.float32)
+        return np.minimum(np.divide(contrast, m, out=np.zeros_like(m), where=m > 0), 1.0)
+
+    @property
+    def column_margin(self) -> np.ndarray:
+        """(H, W) float32 in [0, 1]: column contrast over modulation, a per-pixel decoding confidence."""
+        return self._margin(self.column_contrast)
+
+    @property
+    def row_margin(self) -> np.ndarray:
+        """(H, W) float32 in [0, 1]: row contrast over modulation."""
+        return self._margin(self.row_contrast)
 
 
 @dataclass(frozen=True)
@@ -200,10 +213,10 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         axes.append((axis, n, [(by_name[s.name], by_name[s.name + "_inv"]) for s in bits]))
     h, w = shape
     res = GrayCodeDecoding(
-        column=np.full(shape, -1, np.int32), row=np.full(shape, -1, np.int32),
-        column_valid=np.zeros(shape, bool), row_valid=np.zeros(shape, bool), lit=np.zeros(shape, bool),
-        modulation=np.zeros(shape, np.float32), column_margin=np.zeros(shape, np.float32),
-        row_margin=np.zeros(shape, np.float32))
+        column=np.empty(shape, np.int16), row=np.full(shape, -1, np.int16),
+        column_valid=np.empty(shape, bool), row_valid=np.zeros(shape, bool), lit=np.empty(shape, bool),
+        modulation=np.empty(shape, dtype), column_contrast=np.empty(shape, dtype),
+        row_contrast=np.zeros(shape, dtype))
     frames = [np.asarray(f) for f in frames]
     white, black = by_name["white"], by_name["black"]
 
@@ -224,7 +237,10 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
 # Strips of rows keep every intermediate image in the CPU cache; the OpenCV and numpy calls
 # release the GIL, so strips run in parallel threads.
 _STRIP_ROWS = 64
-_WORKERS = min(4, os.cpu_count() or 1)
+_WORKERS = min(2, os.cpu_count() or 1)
+# A pixel whose darker reading of some clear bit's pattern/inverse pair lies more than this
+# fraction of the modulation above black gets light that does not follow the pattern.
+_OFF_TOLERANCE = 0.85
 
 
 def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, options: GrayDecodeOptions,
@@ -235,62 +251,59 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
     shape = white.shape
     modulation = cv2.subtract(white, black)  # saturating
     lit = cv2.compare(modulation, options.min_modulation * scale, cv2.CMP_GE)  # 0/255 masks below
-    modulation_f = modulation.astype(np.float32)
     # Per-pixel bit threshold: max(absolute, fraction of modulation).
     thr = cv2.max(cv2.multiply(modulation, options.min_bit_contrast_fraction),
                   np.full(shape, math.ceil(options.min_bit_contrast * scale), dtype))
-    # A pattern and its inverse together light a pixel like the white frame, so their sum stays
-    # near white + black; with a gamma-encoding camera it can rise up to ~1.5x modulation above
-    # black + black for half-lit pixels. Sums outside these bounds mean the pair contradicts itself
-    # (interreflection lighting both, or motion).
-    sum_dtype, cv_sum = (np.uint16, cv2.CV_16U) if dtype == np.uint8 else (np.int32, cv2.CV_32S)
-    base = white.astype(np.float32) + black
-    sum_hi = (base + _SUM_TOLERANCE_HIGH * modulation_f).astype(sum_dtype)
-    sum_lo = np.maximum(base - _SUM_TOLERANCE_LOW * modulation_f - 2.0 * thr, 0).astype(sum_dtype)
+    # A pattern and its inverse light a pixel in turn: the darker of the two readings stays near
+    # the black frame, up to ~0.75 of the modulation for a half-lit pixel next to a stripe edge
+    # (seen through a gamma-encoding camera). More means light that does not follow the pattern
+    # (interreflection, subsurface scattering, motion).
+    off_max = cv2.add(black, cv2.multiply(modulation, _OFF_TOLERANCE))
     res.lit[rows] = lit > 0
-    res.modulation[rows] = modulation_f
+    res.modulation[rows] = modulation
     top = np.iinfo(dtype).max
     for axis, n, pairs in axes:
         if not pairs:
             continue
-        gray = np.zeros(shape, np.uint16 if len(pairs) <= 16 else np.uint32)
+        nbits = len(pairs)
+        # The Gray code is gathered in bytes (same-type uint8 additions are the fast path):
+        # bit b goes to byte b // 8, and each byte's bits arrive most significant first.
+        code_bytes = [np.zeros(shape, np.uint8) for _ in range((nbits + 7) // 8)]
         weakest = np.full(shape, top, dtype)    # smallest |pattern - inverse| over the bits
         second = np.full(shape, top, dtype)     # second smallest
-        sum_max = np.zeros(shape, sum_dtype)
-        sum_min = np.full(shape, np.iinfo(sum_dtype).max, sum_dtype)
-        for pos_i, neg_i in pairs:
+        off = np.zeros(shape, dtype)            # brightest "off" reading over the clear bits
+        for k, (pos_i, neg_i) in enumerate(pairs):    # most significant bit first
             pos, neg = frames[pos_i], frames[neg_i]
-            np.add(gray, gray, out=gray)
-            np.add(gray, cv2.compare(pos, neg, cv2.CMP_GT) & 1, out=gray, casting="unsafe")
+            byte = code_bytes[(nbits - 1 - k) // 8]
+            np.add(byte, byte, out=byte)
+            np.add(byte, np.greater(pos, neg).view(np.uint8), out=byte)
             contrast = cv2.absdiff(pos, neg)
             cv2.min(second, cv2.max(weakest, contrast), dst=second)
             cv2.min(weakest, contrast, dst=weakest)
-            total = cv2.add(pos, neg, dtype=cv_sum)
-            cv2.max(sum_max, total, dst=sum_max)
-            cv2.min(sum_min, total, dst=sum_min)
+            # The weak bit next to an edge is half lit: only clear bits count (min with a 0/max mask).
+            clear = cv2.compare(contrast, thr, cv2.CMP_GE)
+            if dtype != np.uint8:
+                clear = clear.astype(dtype) * 257
+            cv2.max(off, cv2.min(cv2.min(pos, neg), clear), dst=off)
+        gray = code_bytes[0].astype(np.uint16 if nbits <= 16 else np.uint32)
+        for i, b in enumerate(code_bytes[1:], start=1):
+            gray |= b.astype(gray.dtype) << (8 * i)
         # Gray to binary: b = g ^ (g >> 1) ^ (g >> 2) ^ ..., as a parallel prefix.
         shift = 1
-        while shift < len(pairs):
+        while shift < nbits:
             gray ^= gray >> shift
             shift *= 2
         # One weak bit is allowed: next to a stripe boundary exactly one Gray bit is ambiguous, and
         # either reading is the right column or its neighbour (the sub-pixel stage then uses that
         # bit's zero crossing). Two weak bits mean the code cannot be trusted.
         ok = cv2.min(lit, cv2.compare(second, thr, cv2.CMP_GE))
-        cv2.min(ok, cv2.compare(sum_max, sum_hi, cv2.CMP_LE), dst=ok)
-        cv2.min(ok, cv2.compare(sum_min, sum_lo, cv2.CMP_GE), dst=ok)
-        if n < (1 << len(pairs)):
+        cv2.min(ok, cv2.compare(off, off_max, cv2.CMP_LE), dst=ok)
+        if n < (1 << nbits):
             cv2.min(ok, cv2.compare(gray, n, cv2.CMP_LT), dst=ok)
         valid = ok > 0
-        coord = gray.astype(np.int32)
+        coord = gray.view(np.int16) if gray.dtype == np.uint16 else gray.astype(np.int16)
         coord[~valid] = -1
         if axis == "col":
-            res.column[rows], res.column_valid[rows] = coord, valid
-            res.column_margin[rows] = cv2.min(cv2.divide(second.astype(np.float32), modulation_f), 1.0)
+            res.column[rows], res.column_valid[rows], res.column_contrast[rows] = coord, valid, second
         else:
-            res.row[rows], res.row_valid[rows] = coord, valid
-            res.row_margin[rows] = cv2.min(cv2.divide(second.astype(np.float32), modulation_f), 1.0)
-
-
-_SUM_TOLERANCE_HIGH = 0.7
-_SUM_TOLERANCE_LOW = 0.25
+            res.row[rows], res.row_valid[rows], res.row_contrast[rows] = coord, valid, second

@@ -12,6 +12,7 @@ closed correctly too.
 from __future__ import annotations
 
 import numpy as np
+import open3d as o3d
 
 from scanner.meshing import boundary_loops
 
@@ -55,9 +56,31 @@ def _ear_clip(poly: np.ndarray) -> list[tuple[int, int, int]]:
     return tris
 
 
+def _polygon_area(xy: np.ndarray) -> float:
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+
+
+def _free_below(vertices: np.ndarray, triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """For each point, True if a vertical ray down from just below it meets no triangle."""
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)),
+                        o3d.core.Tensor(triangles.astype(np.uint32)))
+    rays = np.zeros((len(points), 6), np.float32)
+    rays[:, :3] = points - [0.0, 0.0, 1e-4]
+    rays[:, 5] = -1.0
+    return ~np.isfinite(scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy())
+
+
 def close_on_platform(vertices: np.ndarray, triangles: np.ndarray, *, platform_z_m: float = 0.0,
-                      max_rim_height_m: float = 0.03) -> tuple[np.ndarray, np.ndarray, int]:
-    """Close boundary loops lying near the platform with a skirt and a flat cap on it.
+                      max_rim_height_m: float = 0.03,
+                      min_free_fraction: float = 0.95) -> tuple[np.ndarray, np.ndarray, int]:
+    """Close the scan's bottom rim with a skirt down to the platform and a flat cap on it.
+
+    The bottom rim is the boundary loop enclosing the largest area seen from
+    above. It is closed only if it lies entirely below ``platform_z_m +
+    max_rim_height_m`` and nothing of the mesh lies below it (so the skirt
+    cannot cut through the surface); other holes are left to hole filling.
 
     Parameters
     ----------
@@ -68,37 +91,36 @@ def close_on_platform(vertices: np.ndarray, triangles: np.ndarray, *, platform_z
     platform_z_m : float
         Height of the platform surface.
     max_rim_height_m : float
-        Only loops entirely below ``platform_z_m + max_rim_height_m`` are closed.
+        Highest rim that is closed on the platform.
+    min_free_fraction : float
+        Fraction of the rim's vertices from which a vertical ray down must meet no triangle.
 
     Returns
     -------
     vertices, triangles
-        The mesh with the closures appended.
+        The mesh with the closure appended.
     closed : int
-        Number of loops closed.
+        1 if the bottom was closed, else 0.
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
-    new_v, new_t = [v], [t]
-    n = len(v)
-    closed = 0
-    for loop in boundary_loops(t):
-        rim = v[loop]
-        if len(loop) < 3 or rim[:, 2].max() > platform_z_m + max_rim_height_m or rim[:, 2].min() < platform_z_m:
-            continue
-        m = len(loop)
-        skirt = rim.copy()
-        skirt[:, 2] = platform_z_m
-        s = n + np.arange(m)
-        nxt = np.roll(np.arange(m), -1)
-        # Rim edge loop[i] -> loop[i+1] belongs to an existing triangle; the skirt runs against it.
-        quads = np.concatenate([
-            np.stack([loop[nxt], loop, s], axis=1),
-            np.stack([loop[nxt], s, s[nxt]], axis=1)])
-        # The skirt's lower edges run s[i] -> s[i+1]; the cap's triangles run against them.
-        cap = np.array([(s[c], s[b], s[a]) for a, b, c in _ear_clip(skirt[:, :2])], dtype=np.int64)
-        new_v.append(skirt)
-        new_t.extend([quads, cap])
-        n += m
-        closed += 1
-    return np.concatenate(new_v), np.concatenate(new_t), closed
+    loops = [lp for lp in boundary_loops(t) if len(lp) >= 3]
+    if not loops:
+        return v, t, 0
+    loop = max(loops, key=lambda lp: _polygon_area(v[lp, :2]))
+    rim = v[loop]
+    if rim[:, 2].max() > platform_z_m + max_rim_height_m or rim[:, 2].min() <= platform_z_m:
+        return v, t, 0
+    if _free_below(v, t, rim).mean() < min_free_fraction:
+        return v, t, 0
+    n, m = len(v), len(loop)
+    skirt = rim.copy()
+    skirt[:, 2] = platform_z_m
+    s = n + np.arange(m)
+    nxt = np.roll(np.arange(m), -1)
+    # Rim edge loop[i] -> loop[i+1] belongs to an existing triangle; the skirt runs against it.
+    quads = np.concatenate([np.stack([loop[nxt], loop, s], axis=1),
+                            np.stack([loop[nxt], s, s[nxt]], axis=1)])
+    # The skirt's lower edges run s[i] -> s[i+1]; the cap's triangles run against them.
+    cap = np.array([(s[c], s[b], s[a]) for a, b, c in _ear_clip(skirt[:, :2])], dtype=np.int64)
+    return np.concatenate([v, skirt]), np.concatenate([t, quads, cap]), 1

@@ -60,9 +60,14 @@ class ReconstructOptions:
         Close the open bottom with a skirt and a cap on the platform plane
         (:mod:`scanner.platform_closure`).
     max_rim_height_m : float
-        Only rims entirely below this height are closed on the platform.
+        Only a bottom rim entirely below this height (or six voxels, if more)
+        is closed on the platform.
     max_hole_radius_m : float or None
         Other holes up to this radius are filled (None: leave them open).
+
+    Larger openings are left open on purpose: a surface invented over a large
+    unseen region (the underside of an overhang) would be watertight but
+    wrong, and the mesh statistics say the mesh is not closed.
     """
 
     voxel_m: float = 0.001
@@ -71,8 +76,8 @@ class ReconstructOptions:
     min_component_fraction: float = 0.05
     weight_threshold: float = 0.1
     close_on_platform: bool = True
-    max_rim_height_m: float = 0.03
-    max_hole_radius_m: float | None = 0.05
+    max_rim_height_m: float = 0.015
+    max_hole_radius_m: float | None = 0.03
 
 
 @dataclass(eq=False)
@@ -146,8 +151,10 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
                            "check the calibration and that the object is lit")
     v, f, _ = meshing.remove_small_components(v, f, min_area_fraction=options.min_component_fraction)
     if options.close_on_platform:
-        v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=options.max_rim_height_m)
-        log.info("closed %d rim(s) on the platform", closed)
+        # Coarse volumes end their surface further above the platform: allow a few voxels.
+        rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
+        v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
+        log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
     return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
                               max_hole_radius_m=options.max_hole_radius_m)
 
