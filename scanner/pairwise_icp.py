@@ -37,7 +37,17 @@ class PairwiseAlignment:
         RMS distance of the same correspondences along the target normals.
     correspondences : int
     information : (6, 6) array
-        open3d's information matrix of the alignment (pose-graph weight).
+        Point-to-plane information of the alignment for *unit* residual variance,
+        ``sum J^T J`` over the correspondences with ``J = [(q x n)^T, n^T]`` (``q``
+        the target point, ``n`` its normal, both in the clouds' common frame): the
+        curvature of the point-to-plane cost in a correction ``(omega, t)`` that moves
+        points by ``omega x p + t``, i.e. about the frame's origin, in open3d's
+        pose-graph order (rotation xyz, translation xyz). Divide by the residual
+        variance for proper units. Unlike open3d's point-to-point
+        ``get_information_matrix_from_point_clouds`` it knows that sliding along the
+        surface is unconstrained (e.g. rotating a surface of revolution about its axis).
+    centroid : (3,) array
+        Mean of the corresponding target points (where the overlap is).
     """
 
     transformation: np.ndarray
@@ -46,6 +56,7 @@ class PairwiseAlignment:
     plane_rmse_m: float
     correspondences: int
     information: np.ndarray
+    centroid: np.ndarray
 
 
 def downsample_scan(scan: RangeScan, *, voxel_m: float) -> o3d.geometry.PointCloud:
@@ -114,7 +125,7 @@ def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
         nothing corresponds at the last distance.
     """
     t = np.eye(4)
-    empty = PairwiseAlignment(t, 0.0, 0.0, 0.0, 0, np.zeros((6, 6)))
+    empty = PairwiseAlignment(t, 0.0, 0.0, 0.0, 0, np.zeros((6, 6)), np.zeros(3))
     if len(source.points) == 0 or len(target.points) == 0:
         return empty
     criteria = _reg.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=max_iterations)
@@ -127,11 +138,13 @@ def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
     res = _reg.evaluate_registration(source, target, d, t)
     corr = np.asarray(res.correspondence_set)
     if len(corr) == 0:
-        return PairwiseAlignment(t, 0.0, 0.0, 0.0, 0, np.zeros((6, 6)))
+        return PairwiseAlignment(t, 0.0, 0.0, 0.0, 0, np.zeros((6, 6)), np.zeros(3))
     p = np.asarray(source.points)[corr[:, 0]]
     p = np.einsum("ij,nj->ni", t[:3, :3], p) + t[:3, 3]
     q = np.asarray(target.points)[corr[:, 1]]
     n = np.asarray(target.normals)[corr[:, 1]]
     plane_rmse = float(np.sqrt(np.mean(np.einsum("ij,ij->i", p - q, n) ** 2)))
-    info = np.asarray(_reg.get_information_matrix_from_point_clouds(source, target, d, t))
-    return PairwiseAlignment(t, float(res.fitness), float(res.inlier_rmse), plane_rmse, len(corr), info)
+    jac = np.concatenate([np.cross(q, n), n], axis=1)
+    info = jac.T @ jac
+    return PairwiseAlignment(t, float(res.fitness), float(res.inlier_rmse), plane_rmse, len(corr),
+                             0.5 * (info + info.T), q.mean(axis=0))

@@ -32,6 +32,38 @@ This module refines them from the data:
    ones where a view was rejected), so the line process mostly judges the
    accumulated drift. Its tolerance is ``line_process_distance_m``.
 
+5. Turntable odometry (``turntable_sigma_deg`` not None): certain edges
+   ``(i, i+1)`` and ``(n-1, 0)`` whose measurement is the relative pose of the
+   *initial* poses (an identity correction: the nodes are corrections).
+
+Noise model (all information matrices in pose-graph units, 1/rad^2 and 1/m^2,
+open3d's order rotation xyz then translation xyz; open3d's residual of an edge
+is a small transform in the source node's frame, which here is that view's
+initial turntable frame, origin on the axis):
+
+* ICP edge: ``Lambda = (Lambda_pts^-1 + S)^-1``. ``Lambda_pts = sum J^T J /
+  sigma^2`` is point-to-plane (``J = [(q x n)^T, n^T]``, see
+  :func:`scanner.pairwise_icp.align_pair`), not open3d's point-to-point
+  ``get_information_matrix_from_point_clouds``, which would claim that a
+  surface of revolution fixes the rotation about its axis; ``sigma`` is the
+  edge's point-to-plane RMSE, floored at ``icp_min_residual_m``. ``S`` is a
+  systematic floor (``icp_floor_deg``, ``icp_floor_m`` at the overlap's
+  centroid, moved to the origin): on the simulated structured-light rig the
+  sequential edges erred by ~0.01 deg in tilt and ~0.03 deg about the axis
+  (chi-square ~30 instead of 6 per edge without the floor), which the point
+  statistics alone cannot know.
+* Odometry edge: diagonal, ``turntable_tilt_sigma_deg`` about x and y,
+  ``turntable_sigma_deg`` about z (the axis through the origin, so a pure
+  angle error has no translation part), ``turntable_sigma_m`` per translation
+  axis. Each edge's error is treated as independent; the simulated stage's
+  errors are independent per *view*, which makes consecutive edges slightly
+  anti-correlated (not modelled).
+* Line process: open3d's weight is ``preference * d^2 * mean(Lambda[5, 5])``;
+  ``d`` is chosen so that an uncertain edge's confidence falls to 1/4 at a
+  residual chi-square of ``line_process_chi2``. Too small a floor makes the ICP
+  edges over-confident, and the line process then prunes *correct* loop
+  closures, letting the ICP chain's bias accumulate (seen: 0.17 deg median).
+
 The pairwise step lives in :mod:`scanner.pairwise_icp`.
 
 Gauge: the graph is anchored on view 0 (``reference_node=0``), whose pose is
@@ -40,6 +72,8 @@ returned unchanged, so the refined poses stay in the turntable frame that view
 the nominal axis: this also absorbs small errors of the calibrated axis
 (tilt, offset), at the price that it does not enforce a perfect circle of
 camera centres; a consistent axis error shows up in the per-view corrections.
+The odometry edges pull it towards a rotation about the calibrated axis as far
+as ``turntable_tilt_sigma_deg`` and ``turntable_sigma_m`` say.
 """
 
 from __future__ import annotations
@@ -54,7 +88,7 @@ import numpy as np
 import open3d as o3d
 
 from calibration import frames
-from scanner.pairwise_icp import Estimation, RobustKernel, align_pair, downsample_scan
+from scanner.pairwise_icp import Estimation, PairwiseAlignment, RobustKernel, align_pair, downsample_scan
 from scanner.range_scan import RangeScan
 
 _log = logging.getLogger(__name__)
@@ -94,14 +128,35 @@ class RegistrationOptions:
     max_correction_deg, max_correction_m : float
         Largest plausible relative correction (rotation, translation at the
         turntable origin) of an edge; ICP results beyond it are rejected.
+    turntable_sigma_deg : float or None
+        Standard deviation of the turntable's error in the rotation *between two
+        consecutive views* about its axis (positioning error of both moves and
+        backlash). Weighs the odometry edges; None leaves them out (pure ICP).
+    turntable_tilt_sigma_deg : float
+        The same for the two rotations about horizontal axes of the turntable
+        frame: how far the real motion deviates from a rotation about the
+        calibrated axis (axis calibration error, wobble).
+    turntable_sigma_m : float
+        The same for the translation of the move, at the turntable origin.
+    icp_min_residual_m : float
+        Floor of the point-to-plane RMS residual by which an ICP edge's
+        information is divided (it cannot be trusted beyond ~0.02 mm).
+    icp_floor_deg, icp_floor_m : float
+        Systematic error of an ICP edge, independent of its number of points
+        (surface distortion of the scans, calibration residuals, normals):
+        standard deviation per rotation axis, and per translation axis at the
+        centre of the overlap. Added to the edge's covariance; measured on the
+        simulated structured-light rig, whose ICP edges were 3-5 times worse
+        than their point-to-plane statistics alone claim.
     fallback_weight : float
-        Information of a rejected edge's fallback (identity correction), as a
-        fraction of the mean information of the accepted edges.
-    line_process_distance_m : float
-        Inconsistency of an uncertain edge with the rest of the graph (as a
-        displacement at the object) at which its line-process confidence falls
-        to 1/4; open3d's ``max_correspondence_distance`` of the pose graph.
-        Well below the ICP distances: good edges agree to ~0.02 mm.
+        Without odometry edges: information of a rejected sequential edge's
+        fallback (identity correction), as a fraction of the mean information
+        of the accepted edges. With odometry edges no fallback is needed.
+    line_process_chi2 : float
+        Inconsistency of an uncertain edge with the rest of the graph, as the
+        chi-square ``e^T Lambda e`` of its residual, at which its line-process
+        confidence falls to 1/4 (with ``preference_loop_closure=1``). A
+        consistent edge has about 6.
     edge_prune_threshold : float
         Line-process confidence below which an uncertain edge is pruned.
     preference_loop_closure : float
@@ -119,8 +174,14 @@ class RegistrationOptions:
     min_correspondences: int = 200
     max_correction_deg: float = 3.0
     max_correction_m: float = 0.01
+    turntable_sigma_deg: float | None = 0.15
+    turntable_tilt_sigma_deg: float = 0.01
+    turntable_sigma_m: float = 0.0002
+    icp_min_residual_m: float = 2e-5
+    icp_floor_deg: float = 0.02
+    icp_floor_m: float = 1e-5
     fallback_weight: float = 0.01
-    line_process_distance_m: float = 0.0005
+    line_process_chi2: float = 1000.0
     edge_prune_threshold: float = 0.25
     preference_loop_closure: float = 1.0
 
@@ -130,6 +191,17 @@ class RegistrationOptions:
             raise ValueError(f"max_distances_m must be positive and non-increasing, got {d}")
         if self.voxel_m <= 0:
             raise ValueError(f"voxel_m must be positive, got {self.voxel_m}")
+        sigmas = {"turntable_tilt_sigma_deg": self.turntable_tilt_sigma_deg,
+                  "turntable_sigma_m": self.turntable_sigma_m, "icp_min_residual_m": self.icp_min_residual_m,
+                  "line_process_chi2": self.line_process_chi2}
+        if self.turntable_sigma_deg is not None:
+            sigmas["turntable_sigma_deg"] = self.turntable_sigma_deg
+        for name, value in sigmas.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be positive, got {value}")
+        for name in ("icp_floor_deg", "icp_floor_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -290,7 +362,7 @@ def register_views(scans: Sequence[RangeScan], *,
             "correction %.3f deg / %.3f mm: %s", src, tgt, kind, a.fitness, a.inlier_rmse_m * 1e3,
             a.plane_rmse_m * 1e3, a.correspondences, deg, mm,
             "accepted" if ok else "REJECTED, using the initial relative pose")
-        results.append(_Edge(tgt, src, a.transformation if ok else np.eye(4), a.information, diag))
+        results.append(_Edge(tgt, src, a.transformation if ok else np.eye(4), _icp_information(a, opt), diag))
     t2 = time.perf_counter()
 
     accepted = [r for r in results if r.diag.accepted]
@@ -353,32 +425,79 @@ def _initial_corrections(n: int, edges: list[_Edge]) -> list[np.ndarray]:
     return [poses.get(i, np.eye(4)) for i in range(n)]
 
 
+def _icp_information(a: PairwiseAlignment, opt: RegistrationOptions) -> np.ndarray:
+    """Information of an ICP edge in pose-graph units (1/rad^2, 1/m^2), about the turntable origin.
+
+    ``(Lambda_pts^-1 + A F A^T)^-1``: ``Lambda_pts`` is the point-to-plane
+    ``sum J^T J`` divided by the residual variance, ``F`` the systematic floor
+    (``icp_floor_deg`` per rotation axis, ``icp_floor_m`` per translation axis)
+    at the overlap's centroid ``c``, moved to the origin by ``A = [[I, 0], [[c]x, I]]``
+    (a rotation ``omega`` about ``c`` is ``omega`` about the origin plus a
+    translation ``c x omega``). Computed as ``Lambda (I + S Lambda)^-1``, which
+    is fine where ``Lambda`` is singular (a perfect surface of revolution).
+    """
+    sigma = max(a.plane_rmse_m, opt.icp_min_residual_m)
+    info = a.information / sigma**2
+    c = np.asarray(a.centroid, dtype=float)
+    move = np.eye(6)
+    move[3:, :3] = [[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]]
+    floor = np.diag([np.deg2rad(opt.icp_floor_deg) ** 2] * 3 + [opt.icp_floor_m**2] * 3)
+    cov_sys = move @ floor @ move.T
+    out = np.linalg.solve(np.eye(6) + info @ cov_sys, info).T
+    return 0.5 * (out + out.T)
+
+
+def _odometry_information(opt: RegistrationOptions) -> np.ndarray:
+    """Information of a turntable (odometry) edge, in open3d's order (rotation xyz, translation xyz).
+
+    The pose-graph residual of an edge is a small transform in the source
+    node's frame, the turntable frame of that view's initial pose (the nodes
+    are corrections ``turntable_refined_from_turntable_initial``, all close to
+    the identity): its rotation is about axes through the turntable origin,
+    which lies on the axis, so a turntable-angle error is the pure rotation
+    ``(0, 0, omega_z, 0, 0, 0)`` and the information is diagonal.
+    """
+    tilt, about_z = np.deg2rad(opt.turntable_tilt_sigma_deg), np.deg2rad(opt.turntable_sigma_deg)
+    return np.diag(1.0 / np.array([tilt, tilt, about_z, *[opt.turntable_sigma_m] * 3]) ** 2)
+
+
 def _optimise(n: int, edges: list[_Edge],
               opt: RegistrationOptions) -> tuple[list[np.ndarray], set[tuple[int, int]]]:
     """Pose graph over the corrections ``turntable_refined_from_turntable_initial``.
 
     Returns the corrections and the (source, target) pairs of pruned edges.
     """
-    mean_info = np.mean([e.information for e in edges if e.diag.accepted], axis=0)
     graph = _reg.PoseGraph()
     for c in _initial_corrections(n, edges):
         graph.nodes.append(_reg.PoseGraphNode(c))
+    odometry = opt.turntable_sigma_deg is not None
+    if odometry:
+        # The reported angles' relative poses: an identity correction between consecutive views.
+        info = _odometry_information(opt)
+        pairs = [(i + 1, i) for i in range(n - 1)] + ([(0, n - 1)] if n > 2 else [])
+        for src, tgt in pairs:
+            graph.edges.append(_reg.PoseGraphEdge(src, tgt, np.eye(4), info, uncertain=False))
+    mean_info = np.mean([e.information for e in edges if e.diag.accepted], axis=0)
     for e in edges:
         uncertain = e.diag.kind != "sequential"
         info = e.information
         if not e.diag.accepted:
-            if uncertain:
-                continue  # the sequential fallbacks already keep the graph connected
+            if uncertain or odometry:
+                continue  # the odometry or sequential fallbacks keep the graph connected
             info = opt.fallback_weight * mean_info
         graph.edges.append(_reg.PoseGraphEdge(e.source, e.target, e.transformation, info, uncertain=uncertain))
-    goo = _reg.GlobalOptimizationOption(max_correspondence_distance=opt.line_process_distance_m,
+    # open3d's line-process weight is preference * distance^2 * (mean information[5, 5] over all
+    # edges); choose the distance so that it is preference * line_process_chi2.
+    mean_55 = float(np.mean([np.asarray(e.information)[5, 5] for e in graph.edges]))
+    goo = _reg.GlobalOptimizationOption(max_correspondence_distance=float(np.sqrt(opt.line_process_chi2 / mean_55)),
                                         edge_prune_threshold=opt.edge_prune_threshold,
                                         preference_loop_closure=opt.preference_loop_closure,
                                         reference_node=0)
-    kept_before = {(e.source_node_id, e.target_node_id) for e in graph.edges}
+    kept_before = {(e.source_node_id, e.target_node_id) for e in graph.edges if e.uncertain}
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         _reg.global_optimization(graph, _reg.GlobalOptimizationLevenbergMarquardt(),
                                  _reg.GlobalOptimizationConvergenceCriteria(), goo)
-    kept_after = {(e.source_node_id, e.target_node_id) for e in graph.edges}
+    # Only uncertain edges can be pruned, and no two of them join the same pair of views.
+    kept_after = {(e.source_node_id, e.target_node_id) for e in graph.edges if e.uncertain}
     anchor = frames.invert(np.asarray(graph.nodes[0].pose))  # identity up to round-off
     return [anchor @ np.asarray(nd.pose) for nd in graph.nodes], kept_before - kept_after

@@ -1,4 +1,4 @@
-"""Tests of scanner.registration on ray-cast views of a bumpy, non-symmetric blob."""
+"""Tests of scanner.registration on ray-cast views of a bumpy, non-symmetric blob and a near-symmetric vase."""
 
 from __future__ import annotations
 
@@ -29,12 +29,28 @@ def _blob() -> o3d.geometry.TriangleMesh:
     return mesh
 
 
-def _views(n: int = N_VIEWS, *, noise_m: float = 5e-5, seed: int = 0,
-           size_px: tuple[int, int] = (200, 160)) -> list[RangeScan]:
+def _vase(ripple_m: float = 2e-5) -> o3d.geometry.TriangleMesh:
+    """A surface of revolution (belly, waist, flared rim) with a tiny azimuthal ripple: nearly symmetric."""
+    n_t, n_z = 720, 140
+    th = np.arange(n_t) * 2 * np.pi / n_t
+    z = np.linspace(0.0, 0.14, n_z)
+    tt, zz = np.meshgrid(th, z)
+    r = (0.045 + 0.015 * np.sin(np.pi * zz / 0.1) * (zz < 0.1) + 0.12 * np.maximum(zz - 0.11, 0) ** 2 / 0.03
+         + ripple_m * (np.sin(3 * tt + 40 * zz) + np.cos(5 * tt)))
+    v = np.stack([r * np.cos(tt), r * np.sin(tt), zz], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n_z - 1), np.arange(n_t), indexing="ij")
+    a, b = i * n_t + j, i * n_t + (j + 1) % n_t
+    tri = np.concatenate([np.stack([a, b, b + n_t], -1), np.stack([a, b + n_t, a + n_t], -1)]).reshape(-1, 3)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(tri))
+    return mesh.compute_vertex_normals()
+
+
+def _views(n: int = N_VIEWS, *, noise_m: float = 5e-5, seed: int = 0, size_px: tuple[int, int] = (200, 160),
+           mesh: o3d.geometry.TriangleMesh | None = None) -> list[RangeScan]:
     """Ray-cast views from a camera 0.45 m away, 25 deg above, the platform rotating by 360/n."""
     cam = CameraModel.from_fov(*size_px, hfov_deg=28.0)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(_blob()))
+    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh or _blob()))
     e = np.deg2rad(25.0)
     base_from_camera = frames.look_at([0.45 * np.cos(e), 0, 0.07 + 0.45 * np.sin(e)], [0, 0, 0.07])
     rays_cam = cam.pixel_rays().astype(np.float64)
@@ -50,7 +66,15 @@ def _views(n: int = N_VIEWS, *, noise_m: float = 5e-5, seed: int = 0,
         valid = np.isfinite(t)
         pts = (rays_cam * t[..., None]).astype(np.float32)
         pts[valid] += rng.normal(0, noise_m, (valid.sum(), 3)).astype(np.float32)
-        nrm = frames.rotate(frames.invert(pose), hit["primitive_normals"].numpy().astype(np.float64))
+        if mesh is None:
+            nrm = hit["primitive_normals"].numpy().astype(np.float64)
+        else:  # the vertex normals interpolated: a smooth surface, not its facets
+            vn = np.asarray(mesh.vertex_normals)[np.asarray(mesh.triangles)[np.minimum(
+                hit["primitive_ids"].numpy(), len(mesh.triangles) - 1)]]
+            uv = hit["primitive_uvs"].numpy().astype(np.float64)
+            nrm = (1 - uv.sum(-1))[..., None] * vn[..., 0, :] + uv[..., 0:1] * vn[..., 1, :] + uv[..., 1:2] * vn[..., 2, :]
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
+        nrm = frames.rotate(frames.invert(pose), nrm)
         nrm *= -np.sign(np.einsum("...i,...i->...", nrm, pts))[..., None]  # towards the sensor
         pts[~valid] = np.nan
         nrm[~valid] = 0
@@ -70,6 +94,19 @@ def _perturb(scans: list[RangeScan], *, seed: int = 1, keep_first: bool = True) 
         out.append(s.with_pose(err @ s.turntable_from_camera))
         errors.append(err)
     return out, errors
+
+
+def _turntable_errors(scans: list[RangeScan], sigma_deg: float, *, seed: int) -> list[RangeScan]:
+    """Initial poses as from a turntable whose every view's true angle is off by N(0, sigma_deg), view 0's too."""
+    rng = np.random.default_rng(seed)
+    return [s.with_pose(frames.rotation_z(rng.normal(0.0, sigma_deg)) @ s.turntable_from_camera) for s in scans]
+
+
+def _relative_errors_deg(poses: list[np.ndarray], truth: list[RangeScan]) -> np.ndarray:
+    """Rotation error of each view's pose relative to view 0's (free of the gauge), views 1.. only."""
+    t = [s.turntable_from_camera for s in truth]
+    return np.array([frames.rotation_angle_deg(frames.invert(frames.invert(t[0]) @ t[i])
+                                               @ frames.invert(poses[0]) @ poses[i]) for i in range(1, len(t))])
 
 
 def _pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -182,3 +219,49 @@ def test_few_views(truth, n):
     assert len(result.poses) == n and len(result.edges) == max(n - 1, 0)
     if n:
         np.testing.assert_array_equal(result.poses[0], initial[0].turntable_from_camera)
+
+
+@pytest.fixture(scope="module")
+def vase_truth() -> list[RangeScan]:
+    return _views(12, mesh=_vase(), seed=4)
+
+
+def test_fusion_with_turntable_on_a_near_symmetric_object(vase_truth):
+    """With a good turntable and an object that hardly constrains rotation about the axis, the
+    turntable odometry keeps ICP from wandering about the axis, unlike ICP alone.
+
+    Known limit: here the fused median error (~0.07 deg) is still above the initial one (~0.03-0.07
+    deg): ICP's estimate along the sliding direction is worse than its point-to-plane information
+    claims, so the fusion over-weights it (see scanner.registration's docstring).
+    """
+    initial = _turntable_errors(vase_truth, 0.05, seed=12)
+    before = float(np.median(_relative_errors_deg([s.turntable_from_camera for s in initial], vase_truth)))
+    fused = float(np.median(_relative_errors_deg(register_views(initial).poses, vase_truth)))
+    pure = register_views(initial, options=RegistrationOptions(turntable_sigma_deg=None))
+    icp = float(np.median(_relative_errors_deg(pure.poses, vase_truth)))
+    assert icp > 2 * before, (before, fused, icp)  # ICP alone makes the poses worse
+    assert fused < 0.5 * icp, (before, fused, icp)
+    assert fused < 2.5 * before, (before, fused, icp)
+
+
+def test_large_turntable_errors_on_a_featured_object_are_recovered(truth):
+    """Turntable errors far beyond the stated sigma: ICP on a well-featured object still dominates."""
+    initial = _turntable_errors(truth, 0.5, seed=21)
+    before = _relative_errors_deg([s.turntable_from_camera for s in initial], truth)
+    result = register_views(initial)
+    after = _relative_errors_deg(result.poses, truth)
+    assert np.median(before) > 0.3
+    assert after.max() < 0.05, after
+    assert all(e.accepted and not e.pruned for e in result.edges)
+
+
+def test_odometry_information_is_about_the_turntable_axis():
+    """A rotation about +z through the turntable origin costs only the about-axis term of an odometry edge."""
+    from scanner.registration import _odometry_information
+
+    opt = RegistrationOptions(turntable_sigma_deg=0.1, turntable_tilt_sigma_deg=0.01, turntable_sigma_m=1e-4)
+    info = _odometry_information(opt)
+    e = np.array([0, 0, np.deg2rad(0.1), 0, 0, 0])  # one sigma about the axis
+    assert e @ info @ e == pytest.approx(1.0)
+    assert np.deg2rad(0.01) ** 2 * info[0, 0] == pytest.approx(1.0)
+    assert 1e-8 * info[5, 5] == pytest.approx(1.0)
