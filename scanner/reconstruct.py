@@ -74,7 +74,7 @@ class ReconstructOptions:
     view: ViewOptions = ViewOptions()
     registration: RegistrationOptions | None = field(default_factory=RegistrationOptions)
     min_component_fraction: float = 0.05
-    weight_threshold: float = 0.1
+    weight_threshold: float = 0.01
     close_on_platform: bool = True
     max_rim_height_m: float = 0.015
     max_hole_radius_m: float | None = 0.03

@@ -1,8 +1,10 @@
 """The simulated rig's design: geometry, optics, photometry and mechanics.
 
 Defaults describe a desktop structured-light turntable scanner: a 1280x1024
-camera 0.6 m from a point 0.12 m up the turntable axis, 27 deg above the
-platform, a 1024x768 projector 0.22 m to the camera's right aimed at the same
+camera 0.6 m from a point 0.12 m up the turntable axis, 20 deg above the
+platform (measured: lower sees more of the downward-facing surfaces that a
+turntable pass misses, higher more of tops and cavities; 20 deg scored best
+over a vase, a blob, a torus and a mushroom), a 1024x768 projector 0.22 m to the camera's right aimed at the same
 point (about 21 deg triangulation angle), both with mild lens distortion. The
 working volume (a cylinder of radius 0.12 m and height 0.26 m about the axis)
 fills most of the camera image.
@@ -48,7 +50,7 @@ class SimRigConfig:
     camera_principal_offset_px: tuple[float, float] = (4.5, -3.0)
     camera_dist: tuple[float, ...] = (-0.05, 0.02, 4e-4, -3e-4, 0.0)
     camera_distance_m: float = 0.6
-    camera_elevation_deg: float = 27.0
+    camera_elevation_deg: float = 20.0
     target_height_m: float = 0.12
     # Projector, to the camera's right and aimed at the same target.
     projector_width: int = 1024

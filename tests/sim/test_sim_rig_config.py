@@ -39,7 +39,7 @@ def test_views_are_upright_and_triangulate_at_about_20_degrees():
     assert cfp[0, 3] > 0, "projector to the camera's right"
     assert 18 < frames.rotation_angle_deg(cfp) < 25
     eye = frames.invert(cfg.camera_from_base())[:3, 3]
-    assert np.degrees(np.arctan2(eye[2] - cfg.target_height_m, np.hypot(*eye[:2]))) == pytest.approx(27.0)
+    assert np.degrees(np.arctan2(eye[2] - cfg.target_height_m, np.hypot(*eye[:2]))) == pytest.approx(cfg.camera_elevation_deg)
 
 
 def test_scaled_config_has_the_same_optics():
