@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
+# Iterate until the reprojection error is below 1e-7 px (a handful of steps for mild distortion).
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-7)
 
 
 @dataclass(eq=False)
@@ -70,7 +71,7 @@ class CameraModel:
 
     def distort(self, xn: np.ndarray, yn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Apply lens distortion to normalised coordinates."""
-        k1, k2, p1, p2, k3, k4, k5, k6 = self._coefficients()
+        k1, k2, p1, p2, k3, k4, k5, k6 = (float(c) for c in self._coefficients())
         r2 = xn * xn + yn * yn
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         if k4 or k5 or k6:
@@ -86,7 +87,8 @@ class CameraModel:
         Parameters
         ----------
         points : (..., 3) array
-            Points in the device frame (metres).
+            Points in the device frame (metres). float32 input is computed in
+        float32 (ample for pixel coordinates), anything else in float64.
 
         Returns
         -------
@@ -95,16 +97,18 @@ class CameraModel:
         depth : (...) array
             The points' z coordinate.
         """
-        p = np.asarray(points, dtype=float)
+        p = np.asarray(points)
+        if p.dtype != np.float32:
+            p = p.astype(np.float64, copy=False)      # float32 stays float32 (half the memory traffic)
         z = p[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / z
         inv[~(z > 0)] = np.nan
         xd, yd = self.distort(p[..., 0] * inv, p[..., 1] * inv)
-        k = self.K
-        out = np.empty(p.shape[:-1] + (2,))
-        out[..., 0] = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
-        out[..., 1] = k[1, 1] * yd + k[1, 2]
+        fx, s, cx, fy, cy = (float(x) for x in (self.K[0, 0], self.K[0, 1], self.K[0, 2], self.K[1, 1], self.K[1, 2]))
+        out = np.empty(p.shape[:-1] + (2,), p.dtype)
+        out[..., 0] = fx * xd + s * yd + cx
+        out[..., 1] = fy * yd + cy
         return out, z
 
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:

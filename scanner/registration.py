@@ -125,9 +125,14 @@ class RegistrationOptions:
         stage for an edge to be accepted.
     min_correspondences : int
         Minimum number of correspondences for an edge to be accepted.
-    max_correction_deg, max_correction_m : float
-        Largest plausible relative correction (rotation, translation at the
-        turntable origin) of an edge; ICP results beyond it are rejected.
+    max_correction_deg : float or None
+        Largest plausible relative rotation correction of an edge; ICP results
+        beyond it are rejected (ICP slid along a symmetry or left the right
+        basin). None: five times the turntable's relative uncertainty
+        (``turntable_sigma_deg``, times sqrt(2) for skip edges), or 3 degrees
+        without the turntable prior.
+    max_correction_m : float
+        Largest plausible relative translation correction at the turntable origin.
     turntable_sigma_deg : float or None
         Standard deviation of the turntable's error in the rotation *between two
         consecutive views* about its axis (positioning error of both moves and
@@ -172,7 +177,7 @@ class RegistrationOptions:
     skip_edges: bool = True
     min_fitness: float = 0.25
     min_correspondences: int = 200
-    max_correction_deg: float = 3.0
+    max_correction_deg: float | None = None
     max_correction_m: float = 0.01
     turntable_sigma_deg: float | None = 0.15
     turntable_tilt_sigma_deg: float = 0.01
@@ -317,6 +322,14 @@ def _edge_list(n: int, options: RegistrationOptions) -> list[tuple[int, int, Edg
     return unique
 
 
+def _max_correction_deg(opt: RegistrationOptions, kind: str) -> float:
+    if opt.max_correction_deg is not None:
+        return opt.max_correction_deg
+    if opt.turntable_sigma_deg is None:
+        return 3.0
+    return 5.0 * opt.turntable_sigma_deg * (np.sqrt(2.0) if kind == "skip" else 1.0)
+
+
 def register_views(scans: Sequence[RangeScan], *,
                    options: RegistrationOptions | None = None) -> RegistrationResult:
     """Refine the turntable poses of views around 360 degrees.
@@ -354,10 +367,10 @@ def register_views(scans: Sequence[RangeScan], *,
                        estimation=opt.estimation)
         deg, mm = _size_of(a.transformation)
         ok = (a.fitness >= opt.min_fitness and a.correspondences >= opt.min_correspondences
-              and deg <= opt.max_correction_deg and mm <= opt.max_correction_m * 1e3)
+              and deg <= _max_correction_deg(opt, kind) and mm <= opt.max_correction_m * 1e3)
         diag = EdgeDiagnostics(src, tgt, kind, a.fitness, a.inlier_rmse_m, a.plane_rmse_m,
                                a.correspondences, deg, mm, ok)
-        (_log.debug if ok else _log.warning)(
+        (_log.debug if ok else _log.info)(
             "registration: edge %d->%d (%s) fitness %.2f, rmse %.3f mm (plane %.3f mm), %d corr., "
             "correction %.3f deg / %.3f mm: %s", src, tgt, kind, a.fitness, a.inlier_rmse_m * 1e3,
             a.plane_rmse_m * 1e3, a.correspondences, deg, mm,
@@ -366,6 +379,10 @@ def register_views(scans: Sequence[RangeScan], *,
     t2 = time.perf_counter()
 
     accepted = [r for r in results if r.diag.accepted]
+    if len(accepted) < len(results) / 2:
+        _log.warning("registration: only %d of %d view pairs aligned plausibly (a nearly symmetric object, "
+                     "or too little overlap); the turntable's angles are used where ICP was rejected",
+                     len(accepted), len(results))
     corrections = [np.eye(4) for _ in range(n)]
     pruned: set[tuple[int, int]] = set()
     if accepted:

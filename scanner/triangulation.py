@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from calibration import frames
@@ -58,6 +59,19 @@ def _column_plane_depth(a: np.ndarray, rays: np.ndarray, projector_from_camera: 
         return -(t[0] - a * t[2]) / denom
 
 
+def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a float32 image at (x, y), as a flat array (OpenCV's remap, in rows)."""
+    n = len(x)
+    width = 4096                        # cv2.remap wants maps narrower than 32767
+    rows = -(-n // width)
+    mx = np.zeros(rows * width, np.float32)
+    my = np.zeros(rows * width, np.float32)
+    mx[:n], my[:n] = x, y
+    out = cv2.remap(image, mx.reshape(rows, width), my.reshape(rows, width), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()[:n]
+
+
 def triangulate(camera: CameraModel, projector: CameraModel, camera_from_projector: np.ndarray,
                 proj_x: np.ndarray, proj_y: np.ndarray, *, confidence: np.ndarray | None = None,
                 options: TriangulationOptions = TriangulationOptions()) -> RangeScan:
@@ -85,19 +99,21 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     projector_from_camera = frames.invert(camera_from_projector)
     sel = np.isfinite(proj_x)
     ys, xs = np.nonzero(sel)
-    rays = camera.pixel_rays()[ys, xs].astype(np.float64)
-    u = proj_x[ys, xs].astype(np.float64)
-    v = proj_y[ys, xs].astype(np.float64)
+    # float32 throughout: depth to ~0.1 um and projector pixels to ~1e-4 px, at half the cost.
+    rays = camera.pixel_rays()[ys, xs]
+    u = proj_x[ys, xs].astype(np.float32)
+    v = proj_y[ys, xs].astype(np.float32)
     has_v = np.isfinite(v)
-    v_guess = np.where(has_v, v, projector.K[1, 2])
+    v_guess = np.where(has_v, v, np.float32(projector.K[1, 2]))
 
-    # Initial depth: the column plane x/z = a of the undistorted projector pixel.
-    ab = projector.undistort_pixels(np.stack([u, v_guess], axis=-1))
-    lam = _column_plane_depth(ab[:, 0], rays, projector_from_camera)
+    # Initial depth: the column plane x/z = a of the undistorted projector pixel, with ``a``
+    # interpolated from the projector's cached ray grid (Gauss-Newton removes what is left).
+    a = _sample(np.ascontiguousarray(projector.pixel_rays()[..., 0]), u, v_guess)
+    lam = _column_plane_depth(a, rays, projector_from_camera).astype(np.float32)
 
     wu = 1.0 / options.sigma_col_px**2
-    wv = np.where(has_v, 1.0 / options.sigma_row_px**2, 0.0)
-    t_pc = projector_from_camera[:3, 3]
+    wv = np.where(has_v, np.float32(1.0 / options.sigma_row_px**2), np.float32(0.0))
+    t_pc = projector_from_camera[:3, 3].astype(np.float32)
     ray_p = frames.rotate(projector_from_camera, rays)
 
     def residual(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +123,7 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     # Gauss-Newton with the derivative taken once at the start (the chord method): the
     # reprojection is nearly linear in depth over the small corrections involved.
     eu, ev = residual(lam)
-    step = 1e-6 * np.maximum(np.abs(lam), 1e-3)
+    step = np.float32(1e-3) * np.maximum(np.abs(lam), np.float32(1e-3))   # ~0.5 px change: well resolved
     eu2, ev2 = residual(lam + step)
     ju, jv = (eu2 - eu) / step, (ev2 - ev) / step
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -121,10 +137,10 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
 
     points_cam = lam[:, None] * rays
     # Angle between camera ray and projector ray at the point.
-    proj_centre = camera_from_projector[:3, 3]
-    to_cam = -points_cam
+    proj_centre = camera_from_projector[:3, 3].astype(np.float32)
     to_proj = proj_centre - points_cam
-    cosang = np.einsum("ij,ij->i", to_cam, to_proj) / (np.linalg.norm(to_cam, axis=1) * np.linalg.norm(to_proj, axis=1))
+    cosang = -np.einsum("ij,ij->i", points_cam, to_proj) / np.sqrt(
+        np.einsum("ij,ij->i", points_cam, points_cam) * np.einsum("ij,ij->i", to_proj, to_proj))
     angle = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
     ok = np.isfinite(lam) & (lam > 0) & (err <= options.max_reprojection_px) & (angle >= options.min_angle_deg)
 
@@ -153,33 +169,38 @@ def estimate_normals(points: np.ndarray, valid: np.ndarray, *, max_jump_ratio: f
     """Normals of an organised point grid from central differences, oriented towards the sensor.
 
     Neighbours whose depth differs by more than ``max_jump_ratio`` times the
-    depth (a discontinuity) are not used; a pixel missing usable neighbours in
+    depth (a discontinuity) are not used; a pixel missing a usable neighbour in
     a direction uses the one-sided difference, and gets a zero normal if it has
-    none.
+    neither.
     """
-    p = np.where(valid[..., None], points, np.nan).astype(np.float32)
+    p = np.nan_to_num(points.astype(np.float32, copy=False))
 
-    def diff(axis: int) -> np.ndarray:
-        a = np.moveaxis(p, axis, 0)
-        step = a[1:] - a[:-1]                             # difference between neighbours i+1 and i
-        z = a[:-1, ..., 2]
-        step[~(np.abs(step[..., 2]) <= max_jump_ratio * z)] = np.nan
-        nanrow = np.full((1,) + step.shape[1:], np.nan, np.float32)
-        fwd = np.concatenate([step, nanrow])              # p[i+1] - p[i]
-        bwd = np.concatenate([nanrow, step])              # p[i] - p[i-1]
-        d = 0.5 * (fwd + bwd)
-        only_f = np.isnan(d) & ~np.isnan(fwd)
-        d[only_f] = fwd[only_f]
-        only_b = np.isnan(d) & ~np.isnan(bwd)
-        d[only_b] = bwd[only_b]
-        return np.moveaxis(d, 0, axis)
+    def diff(axis: int) -> tuple[np.ndarray, np.ndarray]:
+        n = p.shape[axis]
+        lo = [slice(None)] * 2
+        hi = [slice(None)] * 2
+        lo[axis], hi[axis] = slice(0, n - 1), slice(1, n)
+        lo, hi = tuple(lo), tuple(hi)
+        step = p[hi] - p[lo]                                  # between neighbours i and i+1
+        ok = valid[hi] & valid[lo] & (np.abs(step[..., 2]) <= max_jump_ratio * p[lo][..., 2])
+        step[~ok] = 0
+        fwd = np.zeros_like(p)
+        bwd = np.zeros_like(p)
+        fwd[lo], bwd[hi] = step, step
+        fwd_ok = np.zeros(valid.shape, bool)
+        bwd_ok = np.zeros(valid.shape, bool)
+        fwd_ok[lo], bwd_ok[hi] = ok, ok
+        count = fwd_ok.astype(np.float32) + bwd_ok
+        d = (fwd + bwd) / np.maximum(count, 1)[..., None]   # central where both, else one-sided
+        return d, count > 0
 
-    dx, dy = diff(1), diff(0)
+    dx, okx = diff(1)
+    dy, oky = diff(0)
     n = np.cross(dx, dy)
-    norm = np.sqrt(np.einsum("hwc,hwc->hw", n, n))[..., None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n /= norm
+    norm = np.sqrt(np.einsum("hwc,hwc->hw", n, n))
+    good = okx & oky & valid & (norm > 0)
+    n /= np.where(good, norm, 1)[..., None]
     flip = np.einsum("hwc,hwc->hw", n, p) > 0
     n[flip] *= -1
-    n[~np.isfinite(n).all(axis=-1)] = 0
+    n[~good] = 0
     return n

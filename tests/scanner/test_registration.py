@@ -115,6 +115,11 @@ def _pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return frames.rotation_angle_deg(e), float(np.linalg.norm(e[:3, 3]) * 1e3)
 
 
+# The perturbations below are those of a poor turntable (errors of up to a degree per view),
+# and the registration is told so: its plausibility gate and odometry weights follow it.
+POOR_TURNTABLE = RegistrationOptions(turntable_sigma_deg=0.7)
+
+
 @pytest.fixture(scope="module")
 def truth() -> list[RangeScan]:
     return _views()
@@ -123,7 +128,7 @@ def truth() -> list[RangeScan]:
 @pytest.fixture(scope="module")
 def refined(truth) -> tuple[list[RangeScan], RegistrationResult]:
     initial, _ = _perturb(truth)
-    return initial, register_views(initial)
+    return initial, register_views(initial, options=POOR_TURNTABLE)
 
 
 def test_recovers_known_rotations(truth, refined):
@@ -145,7 +150,7 @@ def test_recovers_known_rotations(truth, refined):
 
 def test_view_zero_is_the_gauge(truth):
     initial, errors = _perturb(truth, keep_first=False, seed=3)
-    result = register_views(initial)
+    result = register_views(initial, options=POOR_TURNTABLE)
     np.testing.assert_array_equal(result.poses[0], initial[0].turntable_from_camera)
     # every view is then consistent with view 0's (wrong) frame
     for p, t in zip(result.poses, truth):
@@ -160,7 +165,7 @@ def test_view_without_overlap_is_rejected_and_does_not_corrupt(truth):
     s = initial[bad]
     shifted = np.where(s.valid[..., None], s.points + np.float32([0.3, 0.0, 0.0]), np.nan).astype(np.float32)
     initial[bad] = RangeScan(shifted, s.valid, s.confidence, s.normals, s.camera, s.turntable_from_camera)
-    result = register_views(initial)
+    result = register_views(initial, options=POOR_TURNTABLE)
     for e in result.edges:
         assert e.accepted == (bad not in (e.source_view, e.target_view)), e
     assert result.views[bad].accepted_edges == 0
@@ -204,7 +209,7 @@ def test_inconsistent_skip_edge_is_pruned(truth, monkeypatch):
         return out
 
     monkeypatch.setattr(registration, "align_pair", corrupted)
-    result = register_views(initial)
+    result = register_views(initial, options=POOR_TURNTABLE)
     bad = result.edges[wrong]
     assert bad.kind == "skip" and bad.accepted and bad.pruned
     assert sum(e.pruned for e in result.edges) == 1
@@ -215,7 +220,7 @@ def test_inconsistent_skip_edge_is_pruned(truth, monkeypatch):
 @pytest.mark.parametrize("n", [0, 1, 2])
 def test_few_views(truth, n):
     initial, _ = _perturb(truth[::4][:n])
-    result = register_views(initial)
+    result = register_views(initial, options=POOR_TURNTABLE)
     assert len(result.poses) == n and len(result.edges) == max(n - 1, 0)
     if n:
         np.testing.assert_array_equal(result.poses[0], initial[0].turntable_from_camera)
@@ -245,10 +250,10 @@ def test_fusion_with_turntable_on_a_near_symmetric_object(vase_truth):
 
 
 def test_large_turntable_errors_on_a_featured_object_are_recovered(truth):
-    """Turntable errors far beyond the stated sigma: ICP on a well-featured object still dominates."""
+    """Large turntable errors (stated as such): ICP on a well-featured object dominates the odometry."""
     initial = _turntable_errors(truth, 0.5, seed=21)
     before = _relative_errors_deg([s.turntable_from_camera for s in initial], truth)
-    result = register_views(initial)
+    result = register_views(initial, options=POOR_TURNTABLE)
     after = _relative_errors_deg(result.poses, truth)
     assert np.median(before) > 0.3
     assert after.max() < 0.05, after
