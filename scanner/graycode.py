@@ -7,12 +7,15 @@ which cancels albedo, ambient light and the projector's response without any
 global threshold.
 
 The decoder is written here rather than taken from OpenCV contrib
-(``cv2.structured_light.GrayCodePattern``) because that one is about 40x slower
-on a 1280x1024 camera (it loops over pixels in C++ with per-pixel vectors) and
-returns no per-pixel quality. This one works a bit plane at a time on whole
-images: a comparison, an absolute difference and a running minimum per bit, and
-the Gray-to-binary conversion carried along bit by bit (see
-``benchmarks/gray_decode.py``).
+(``cv2.structured_light.GrayCodePattern``): that one returns no per-pixel
+quality, its one-camera decoding is a per-pixel ``getProjPixel`` call (about
+6.5 s for a 1280x1024 camera from Python; its C++ stereo ``decode`` costs
+about 0.57 s a view), while this one takes about 21 ms (measured by
+``benchmarks/gray_decode.py``, 2.8x the time of merely copying the frames).
+It works a bit plane at a time on strips of rows that stay in the CPU cache,
+in two threads: per bit a comparison, an absolute difference and a few
+running minima and maxima, with the Gray-to-binary conversion done once at
+the end as a parallel prefix XOR.
 """
 
 from __future__ import annotations
@@ -236,9 +239,9 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
 
 # Strips of rows keep every intermediate image in the CPU cache; the OpenCV and numpy calls
 # release the GIL, so strips run in parallel threads.
-_STRIP_ROWS = 64
+_STRIP_ROWS = 256
 _WORKERS = min(2, os.cpu_count() or 1)
-# A pixel whose darker reading of some clear bit's pattern/inverse pair lies more than this
+# A pixel whose darker reading of some bit's pattern/inverse pair lies more than this
 # fraction of the modulation above black gets light that does not follow the pattern.
 _OFF_TOLERANCE = 0.85
 
@@ -252,12 +255,12 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
     modulation = cv2.subtract(white, black)  # saturating
     lit = cv2.compare(modulation, options.min_modulation * scale, cv2.CMP_GE)  # 0/255 masks below
     # Per-pixel bit threshold: max(absolute, fraction of modulation).
-    thr = cv2.max(cv2.multiply(modulation, options.min_bit_contrast_fraction),
-                  np.full(shape, math.ceil(options.min_bit_contrast * scale), dtype))
+    thr = np.maximum(cv2.multiply(modulation, options.min_bit_contrast_fraction),
+                     dtype.type(math.ceil(options.min_bit_contrast * scale)))
     # A pattern and its inverse light a pixel in turn: the darker of the two readings stays near
-    # the black frame, up to ~0.75 of the modulation for a half-lit pixel next to a stripe edge
-    # (seen through a gamma-encoding camera). More means light that does not follow the pattern
-    # (interreflection, subsurface scattering, motion).
+    # the black frame, and rises to at most ~0.75 of the modulation above it for a half-lit pixel
+    # next to a stripe edge (0.5 linear through a gamma-2.2 camera: 0.73). More means light that
+    # does not follow the pattern (interreflection, subsurface scattering, motion).
     off_max = cv2.add(black, cv2.multiply(modulation, _OFF_TOLERANCE))
     res.lit[rows] = lit > 0
     res.modulation[rows] = modulation
@@ -271,7 +274,7 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
         code_bytes = [np.zeros(shape, np.uint8) for _ in range((nbits + 7) // 8)]
         weakest = np.full(shape, top, dtype)    # smallest |pattern - inverse| over the bits
         second = np.full(shape, top, dtype)     # second smallest
-        off = np.zeros(shape, dtype)            # brightest "off" reading over the clear bits
+        off = np.zeros(shape, dtype)            # brightest "off" reading over the bits
         for k, (pos_i, neg_i) in enumerate(pairs):    # most significant bit first
             pos, neg = frames[pos_i], frames[neg_i]
             byte = code_bytes[(nbits - 1 - k) // 8]
@@ -280,11 +283,7 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
             contrast = cv2.absdiff(pos, neg)
             cv2.min(second, cv2.max(weakest, contrast), dst=second)
             cv2.min(weakest, contrast, dst=weakest)
-            # The weak bit next to an edge is half lit: only clear bits count (min with a 0/max mask).
-            clear = cv2.compare(contrast, thr, cv2.CMP_GE)
-            if dtype != np.uint8:
-                clear = clear.astype(dtype) * 257
-            cv2.max(off, cv2.min(cv2.min(pos, neg), clear), dst=off)
+            cv2.max(off, cv2.min(pos, neg), dst=off)
         gray = code_bytes[0].astype(np.uint16 if nbits <= 16 else np.uint32)
         for i, b in enumerate(code_bytes[1:], start=1):
             gray |= b.astype(gray.dtype) << (8 * i)
