@@ -20,6 +20,7 @@ import numpy as np
 
 from calibration import frames
 from calibration.camera_model import CameraModel
+from scanner.grid_normals import grid_normals
 from scanner.range_scan import RangeScan
 
 
@@ -148,59 +149,16 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     valid[ys[ok], xs[ok]] = True
     points = np.full((h, w, 3), np.nan, np.float32)
     points[ys[ok], xs[ok]] = points_cam[ok]
-    normals = estimate_normals(points, valid)
-    valid &= np.isfinite(normals).all(axis=-1) & (np.abs(normals).sum(axis=-1) > 0)
+    normals, defined, incidence = grid_normals(points, valid)
+    valid &= defined
 
     # Geometric confidence: triangulation angle (depth error ~ 1/sin) and incidence on the camera ray.
     sin_angle = np.zeros((h, w), np.float32)
     sin_angle[ys[ok], xs[ok]] = np.sin(np.radians(angle[ok]))
-    view = -points / np.linalg.norm(np.nan_to_num(points), axis=-1, keepdims=True).clip(1e-9)
-    incidence = np.clip(np.einsum("hwc,hwc->hw", np.nan_to_num(normals), np.nan_to_num(view)), 0, 1)
     conf = sin_angle / max(np.sin(np.radians(20.0)), 1e-6) * incidence
     if confidence is not None:
         conf = conf * np.clip(confidence, 0, 1)
     conf = np.where(valid, np.clip(conf, 0, 1), 0).astype(np.float32)
     points[~valid] = np.nan
     normals[~valid] = 0
-    return RangeScan(points, valid, conf, normals.astype(np.float32), camera)
-
-
-def estimate_normals(points: np.ndarray, valid: np.ndarray, *, max_jump_ratio: float = 0.02) -> np.ndarray:
-    """Normals of an organised point grid from central differences, oriented towards the sensor.
-
-    Neighbours whose depth differs by more than ``max_jump_ratio`` times the
-    depth (a discontinuity) are not used; a pixel missing a usable neighbour in
-    a direction uses the one-sided difference, and gets a zero normal if it has
-    neither.
-    """
-    p = np.nan_to_num(points.astype(np.float32, copy=False))
-
-    def diff(axis: int) -> tuple[np.ndarray, np.ndarray]:
-        n = p.shape[axis]
-        lo = [slice(None)] * 2
-        hi = [slice(None)] * 2
-        lo[axis], hi[axis] = slice(0, n - 1), slice(1, n)
-        lo, hi = tuple(lo), tuple(hi)
-        step = p[hi] - p[lo]                                  # between neighbours i and i+1
-        ok = valid[hi] & valid[lo] & (np.abs(step[..., 2]) <= max_jump_ratio * p[lo][..., 2])
-        step[~ok] = 0
-        fwd = np.zeros_like(p)
-        bwd = np.zeros_like(p)
-        fwd[lo], bwd[hi] = step, step
-        fwd_ok = np.zeros(valid.shape, bool)
-        bwd_ok = np.zeros(valid.shape, bool)
-        fwd_ok[lo], bwd_ok[hi] = ok, ok
-        count = fwd_ok.astype(np.float32) + bwd_ok
-        d = (fwd + bwd) / np.maximum(count, 1)[..., None]   # central where both, else one-sided
-        return d, count > 0
-
-    dx, okx = diff(1)
-    dy, oky = diff(0)
-    n = np.cross(dx, dy)
-    norm = np.sqrt(np.einsum("hwc,hwc->hw", n, n))
-    good = okx & oky & valid & (norm > 0)
-    n /= np.where(good, norm, 1)[..., None]
-    flip = np.einsum("hwc,hwc->hw", n, p) > 0
-    n[flip] *= -1
-    n[~good] = 0
-    return n
+    return RangeScan(points, valid, conf, normals, camera)
