@@ -20,12 +20,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.atomic_io import atomic_path, write_text_atomic
+from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from drivers.camera import Camera
 from drivers.projector import Projector
 from drivers.turntable import Turntable
 from scanner.graycode import GrayCodeSequence
+from scanner.image_io import write_png
 
 log = logging.getLogger(__name__)
 
@@ -59,17 +60,6 @@ class ViewRecord:
 
 def view_dir(session: Path, index: int) -> Path:
     return session / "frames" / f"view_{index:03d}"
-
-
-def write_png(path: Path, image: np.ndarray) -> str:
-    """Write a lossless PNG atomically; return the SHA-256 of the file's bytes."""
-    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise ScannerError(f"could not encode {path.name} as PNG")
-    data = buf.tobytes()
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    return hashlib.sha256(data).hexdigest()
 
 
 def _grey(image: np.ndarray) -> np.ndarray:

@@ -9,17 +9,13 @@ import numpy as np
 import open3d as o3d
 
 from calibration import frames
-from calibration.atomic_io import atomic_path
 from calibration.camera_model import CameraModel
+from scanner.image_io import write_png
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
-    """Write a PNG atomically (RGB arrays are converted to OpenCV's BGR)."""
-    if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), image):
-            raise OSError(f"could not write {path}")
+    """Write a grey or RGB preview as PNG, atomically."""
+    write_png(path, image, rgb=True)
 
 
 def colour_map(values: np.ndarray, valid: np.ndarray, *, vmin: float | None = None,

@@ -1,0 +1,25 @@
+"""Lossless PNG files, written atomically."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from calibration.atomic_io import atomic_path
+from calibration.errors import ScannerError
+
+
+def write_png(path: Path, image: np.ndarray, *, rgb: bool = False) -> str:
+    """Write ``image`` (grey, or RGB if ``rgb``; uint8 or uint16) as PNG; return the file's SHA-256."""
+    if rgb and image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise ScannerError(f"could not encode {Path(path).name} as PNG")
+    data = buf.tobytes()
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return hashlib.sha256(data).hexdigest()
