@@ -8,6 +8,7 @@ Structured light, stereo, depth cameras and laser sweeps all produce this type.
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,13 +85,14 @@ class RangeScan:
                 self.confidence[self.valid])
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write as a compressed ``.npz`` file, atomically."""
+        """Write as an ``.npz`` file, atomically; only the valid pixels' values are stored."""
+        v = self.valid
         with atomic_path(path) as tmp:
-            np.savez_compressed(tmp, points=self.points, valid=self.valid, confidence=self.confidence,
-                                normals=self.normals, camera_K=self.camera.K, camera_dist=self.camera.dist,
-                                camera_size=np.array([self.camera.width, self.camera.height]),
-                                turntable_from_camera=self.turntable_from_camera,
-                                angle_deg=np.array(self.angle_deg))
+            np.savez(tmp, valid_bits=np.packbits(v), shape=np.array(v.shape),
+                     points=self.points[v], confidence=self.confidence[v], normals=self.normals[v],
+                     camera_K=self.camera.K, camera_dist=self.camera.dist,
+                     camera_size=np.array([self.camera.width, self.camera.height]),
+                     turntable_from_camera=self.turntable_from_camera, angle_deg=np.array(self.angle_deg))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "RangeScan":
@@ -98,7 +100,13 @@ class RangeScan:
             with np.load(Path(path)) as z:
                 cam = CameraModel(int(z["camera_size"][0]), int(z["camera_size"][1]), z["camera_K"],
                                   z["camera_dist"])
-                return cls(z["points"], z["valid"], z["confidence"], z["normals"], cam,
-                           z["turntable_from_camera"], float(z["angle_deg"]))
-        except (OSError, KeyError, ValueError) as e:
+                shape = tuple(int(x) for x in z["shape"])
+                valid = np.unpackbits(z["valid_bits"], count=shape[0] * shape[1]).reshape(shape).astype(bool)
+                points = np.full(shape + (3,), np.nan, np.float32)
+                normals = np.zeros(shape + (3,), np.float32)
+                confidence = np.zeros(shape, np.float32)
+                points[valid], normals[valid], confidence[valid] = z["points"], z["normals"], z["confidence"]
+                return cls(points, valid, confidence, normals, cam, z["turntable_from_camera"],
+                           float(z["angle_deg"]))
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
             raise ScannerError(f"cannot read range scan {path}: {e}; re-run the stage that wrote it") from None

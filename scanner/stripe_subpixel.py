@@ -31,8 +31,9 @@ def _trailing_zeros(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def _refine_along_x(coord: np.ndarray, valid: np.ndarray, diffs: dict[int, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Refine integer stripe indices along axis 1 of (H, W) arrays."""
+def _refine_along_x(coord: np.ndarray, valid: np.ndarray,
+                    pairs: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Refine integer stripe indices along axis 1 of (H, W) arrays; ``pairs[bit]`` = (pattern, inverse)."""
     h, w = coord.shape
     c0, c1 = coord[:, :-1], coord[:, 1:]
     is_edge = valid[:, :-1] & valid[:, 1:] & (np.abs(c1 - c0) == 1)
@@ -43,9 +44,10 @@ def _refine_along_x(coord: np.ndarray, valid: np.ndarray, diffs: dict[int, np.nd
     d1 = np.empty(len(ys), np.float32)
     for b in np.unique(bit):
         sel = bit == b
-        d = diffs[int(b)]
-        d0[sel] = d[ys[sel], xs[sel]]
-        d1[sel] = d[ys[sel], xs[sel] + 1]
+        pos, neg = pairs[int(b)]
+        y, x = ys[sel], xs[sel]
+        d0[sel] = pos[y, x].astype(np.float32) - neg[y, x]
+        d1[sel] = pos[y, x + 1].astype(np.float32) - neg[y, x + 1]
     denom = d0 - d1
     frac = np.where(np.abs(denom) > 0, d0 / np.where(denom == 0, 1, denom), 0.5)
     ok = (frac >= 0) & (frac <= 1)
@@ -57,10 +59,10 @@ def _refine_along_x(coord: np.ndarray, valid: np.ndarray, diffs: dict[int, np.nd
 
     idx = np.arange(w - 1)
     # Nearest edge strictly left of pixel x is stored at index <= x - 1; nearest right at index >= x.
-    left = np.where(has, idx, -1)
+    left = np.where(has, idx, -1).astype(np.int32)
     np.maximum.accumulate(left, axis=1, out=left)
     left = np.concatenate([np.full((h, 1), -1), left], axis=1)            # for pixel x: edges < x
-    right = np.where(has, idx, w)
+    right = np.where(has, idx, w).astype(np.int32)
     right = np.minimum.accumulate(right[:, ::-1], axis=1)[:, ::-1]
     right = np.concatenate([right, np.full((h, 1), w)], axis=1)           # for pixel x: edges >= x
     rows = np.arange(h)[:, None]
@@ -105,9 +107,9 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
         raise ValueError(f"axis must be 'col' or 'row', got {axis!r}")
     by_name = {s.name: i for i, s in enumerate(sequence.specs)}
     bits = sorted({s.bit for s in sequence.specs if s.axis == axis})
-    diffs = {b: np.asarray(frames[by_name[f"{axis}_bit{b}"]], np.float32)
-             - np.asarray(frames[by_name[f"{axis}_bit{b}_inv"]], np.float32) for b in bits}
+    pairs = {b: (np.asarray(frames[by_name[f"{axis}_bit{b}"]]), np.asarray(frames[by_name[f"{axis}_bit{b}_inv"]]))
+             for b in bits}
     if axis == "col":
-        return _refine_along_x(coord, valid, diffs)
-    out, refined = _refine_along_x(coord.T, valid.T, {b: d.T for b, d in diffs.items()})
+        return _refine_along_x(coord, valid, pairs)
+    out, refined = _refine_along_x(coord.T, valid.T, {b: (p.T, n.T) for b, (p, n) in pairs.items()})
     return np.ascontiguousarray(out.T), np.ascontiguousarray(refined.T)
