@@ -29,6 +29,7 @@ from scanner.evaluation import evaluate_mesh
 from scanner.graycode import gray_code_sequence
 from scanner.ply import write_ply
 from scanner.reconstruct import ReconstructOptions, reconstruct
+from scanner.registration import RegistrationOptions
 from scanner.scan_plan import TurntablePlan, turntable_from_camera
 from scanner.working_volume import WorkingVolume
 
@@ -121,6 +122,10 @@ def run_demo(options: DemoOptions) -> dict:
     recon_options = ReconstructOptions(voxel_m=voxel_m)
     if not options.register:
         recon_options = replace(recon_options, registration=None)
+    elif "turntable_repeatability_deg" in rig.description:
+        # The stated repeatability of one move; two independent moves separate consecutive views.
+        sigma = max(np.sqrt(2.0) * float(rig.description["turntable_repeatability_deg"]), 0.02)
+        recon_options = replace(recon_options, registration=RegistrationOptions(turntable_sigma_deg=sigma))
     result = reconstruct(out, records, sequence, calibration, volume, options=recon_options,
                          progress=options.progress)
     timings.update(result.timings_s)

@@ -109,6 +109,10 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         "seed": int(seed),
         "camera": f"{renderer.camera.width}x{renderer.camera.height}",
         "projector": f"{config.projector_width}x{config.projector_height}",
+        # What a rig file states about the hardware (a datasheet's figures, not ground truth):
+        "working_radius_m": config.working_radius_m,
+        "working_height_m": config.working_height_m,
+        "turntable_repeatability_deg": config.angle_error_std_deg,
     }
     log.info("simulated rig: %s", description)
     return Rig(camera=camera, projector=SimProjector(world, clock), turntable=turntable,
