@@ -93,7 +93,7 @@ def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera,
             t0 = time.perf_counter()
             for _ in range(settle_frames):
                 camera.capture()
-            for attempt in range(3):
+            for _attempt in range(3):
                 frame = camera.capture()
                 if last_seq is None or frame.sequence == last_seq + 1 + settle_frames:
                     break

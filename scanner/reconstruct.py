@@ -25,7 +25,7 @@ from tqdm import tqdm
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner import meshing
+from scanner import __version__, meshing
 from scanner.capture import ViewRecord, load_view_frames
 from scanner.fusion import TsdfVolume
 from scanner.graycode import GrayCodeSequence
@@ -110,6 +110,7 @@ def build_scans(session: Path, records: list[ViewRecord], sequence: GrayCodeSequ
         products.scan.save(session / "scans" / f"view_{rec.index:03d}.npz")
         if timings is not None:
             timings.setdefault("load_frames", []).append(t1 - t0)
+            timings.setdefault("save_scan", []).append(time.perf_counter() - t2)
             for k, v in products.timings_s.items():
                 timings.setdefault(k, []).append(v)
         if first is None:
@@ -180,12 +181,8 @@ def reconstruct(session: Path, records: list[ViewRecord], sequence: GrayCodeSequ
     timings["fusion_meshing"] = time.perf_counter() - t
     t = time.perf_counter()
     write_ply(session / "mesh.ply", mesh.vertices, mesh.triangles, mesh.normals,
-              comments=["scanner " + _version(), *mesh_comments])
+              comments=["scanner " + __version__, *mesh_comments])
     timings["export"] = time.perf_counter() - t
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
                           timings, per_view)
 
-
-def _version() -> str:
-    from scanner import __version__
-    return __version__
