@@ -1,13 +1,15 @@
 """The simulated rig's design: geometry, optics, photometry and mechanics.
 
 Defaults describe a desktop structured-light turntable scanner: a 1280x1024
-camera 0.6 m from a point 0.12 m up the turntable axis, 20 deg above the
-platform (measured: lower sees more of the downward-facing surfaces that a
-turntable pass misses, higher more of tops and cavities; 20 deg scored best
-over a vase, a blob, a torus and a mushroom), a 1024x768 projector 0.22 m to the camera's right aimed at the same
-point (about 21 deg triangulation angle), both with mild lens distortion. The
-working volume (a cylinder of radius 0.12 m and height 0.26 m about the axis)
-fills most of the camera image.
+camera 0.75 m from a point 0.12 m up the turntable axis, 20 deg above the
+platform, and a 1024x768 projector 0.27 m to the camera's right aimed at the
+same point (about 21 deg triangulation angle), both with mild lens distortion.
+The working volume, a cylinder of radius 0.17 m and height 0.27 m about the
+axis, takes any object up to 25 cm across (a 25 cm cube's corners are 0.177 m
+from the axis only if it is a full cube; real objects of that size fit) and
+fills most of the camera image. The elevation was measured: lower sees more of
+the downward-facing surfaces a turntable pass misses, higher more of tops and
+cavities; 20 deg scored best over a vase, a blob, a torus and a mushroom.
 
 The *rig frame* used here is the turntable frame at a true angle of zero. The
 simulated turntable starts at true = reported = 0, so it equals the base frame
@@ -46,10 +48,10 @@ class SimRigConfig:
     camera_width: int = 1280
     camera_height: int = 1024
     camera_scale: float = 1.0
-    camera_hfov_deg: float = 42.0
+    camera_hfov_deg: float = 40.0
     camera_principal_offset_px: tuple[float, float] = (4.5, -3.0)
     camera_dist: tuple[float, ...] = (-0.05, 0.02, 4e-4, -3e-4, 0.0)
-    camera_distance_m: float = 0.6
+    camera_distance_m: float = 0.75
     camera_elevation_deg: float = 20.0
     target_height_m: float = 0.12
     # Projector, to the camera's right and aimed at the same target.
@@ -57,11 +59,11 @@ class SimRigConfig:
     projector_height: int = 768
     projector_hfov_deg: float = 46.0
     projector_dist: tuple[float, ...] = (-0.02, 0.005, -2e-4, 1e-4, 0.0)
-    baseline_m: float = 0.22
+    baseline_m: float = 0.27
     # Working volume and platform (a disc with its top at z = 0).
-    working_radius_m: float = 0.12
-    working_height_m: float = 0.26
-    platform_radius_m: float = 0.15
+    working_radius_m: float = 0.17
+    working_height_m: float = 0.27
+    platform_radius_m: float = 0.18
     platform_thickness_m: float = 0.02
     # Photometry.
     projector_peak: float = 1.0

@@ -11,7 +11,7 @@ from calibration import frames
 from sim.errors import SimObjectError
 from sim.placement import load_object_mesh, place_object
 
-LIMITS = dict(working_radius_m=0.12, working_height_m=0.26)
+LIMITS = dict(working_radius_m=0.12, working_height_m=0.26)  # explicit limits, independent of the rig default
 
 
 def _box(extent, centre=(0, 0, 0)):

@@ -8,6 +8,7 @@ import open3d as o3d
 import pytest
 
 from calibration import frames
+from sim.rig_config import SimRigConfig
 from tests_sim_helpers import BLACK, WHITE, capture, linear
 
 # ``tests_sim_helpers`` is this directory's helpers module (see conftest.py).
@@ -152,7 +153,9 @@ def test_ground_truth_depth_points_lie_on_the_surfaces(rig):
     # Platform pixels lie on the platform: mostly on its top plane z = 0.
     plat = frames.apply(tt_from_cam, pts[hit & ~obj])
     assert np.mean(np.abs(plat[:, 2]) < 1e-6) > 0.8
-    assert plat[:, 2].min() > -0.02 - 1e-6 and np.hypot(plat[:, 0], plat[:, 1]).max() < 0.15 + 1e-6
+    cfg = SimRigConfig()
+    assert plat[:, 2].min() > -cfg.platform_thickness_m - 1e-6
+    assert np.hypot(plat[:, 0], plat[:, 1]).max() < cfg.platform_radius_m + 1e-6
     # Object pixels lie on the object mesh (in the turntable frame).
     v, f = gt.object_mesh()
     scene = o3d.t.geometry.RaycastingScene()
