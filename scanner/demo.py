@@ -151,7 +151,7 @@ def run_demo(options: DemoOptions) -> dict:
                        for k, v in result.stage_s_per_view.items()},
         "points": {"per_view": [s.count for s in result.scans], "total": int(sum(s.count for s in result.scans))},
         "registration": _registration_report(result, calibration, true_calibration, true_angles),
-        "mesh": result.mesh_stats.to_dict() if hasattr(result.mesh_stats, "to_dict") else asdict(result.mesh_stats),
+        "mesh": result.mesh_stats.to_dict(),
         "accuracy": accuracy.to_dict(),
     }
     write_text_atomic(out / "report.json", json.dumps(report, indent=2, default=_json_default))

@@ -89,7 +89,7 @@ class Reconstruction:
     vertices: np.ndarray
     triangles: np.ndarray
     normals: np.ndarray
-    mesh_stats: object
+    mesh_stats: meshing.MeshStats
     first_view: ViewProducts | None
     timings_s: dict[str, float]
     stage_s_per_view: dict[str, list[float]]

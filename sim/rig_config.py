@@ -5,8 +5,8 @@ camera 0.75 m from a point 0.12 m up the turntable axis, 20 deg above the
 platform, and a 1024x768 projector 0.27 m to the camera's right aimed at the
 same point (about 21 deg triangulation angle), both with mild lens distortion.
 The working volume, a cylinder of radius 0.17 m and height 0.27 m about the
-axis, takes any object up to 25 cm across (a 25 cm cube's corners are 0.177 m
-from the axis only if it is a full cube; real objects of that size fit) and
+axis, takes objects up to 25 cm across whose footprint stays within 0.17 m of
+the axis (most do; a full 25 cm cube, with corners 0.177 m out, does not), and
 fills most of the camera image. The elevation was measured: lower sees more of
 the downward-facing surfaces a turntable pass misses, higher more of tops and
 cavities; 20 deg scored best over a vase, a blob, a torus and a mushroom.
