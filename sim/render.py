@@ -13,7 +13,10 @@ the shown projector image with those maps and models the camera:
 1. projector image -> linear intensity (``projector_gamma``), Gaussian blur of
    ``projector_blur_px`` (defocus and pixel fill), bilinear sampling;
 2. radiance = albedo * (ambient + peak * cos / (d/d0)^2 * projector light)
-   (Lambertian; the ambient light is uniform and unshadowed);
+   (Lambertian; the ambient light is uniform and unshadowed), plus the
+   radiance of every extra light source in ``world.light_sources`` (objects
+   with ``radiance(renderer, geometry) -> (H, W) float32 array or None``, in
+   the same units as the projector term, e.g. the line lasers);
 3. optical blur of ``camera_blur_px``;
 4. electrons = radiance * sensitivity * exposure, with shot noise (Gaussian
    approximation of Poisson) and read noise, clipped at 0 and the full well;
@@ -222,6 +225,10 @@ class Renderer:
             else:
                 radiance = cv2.multiply(light, g.projector_gain)
                 cv2.add(radiance, g.ambient_term, dst=radiance)
+        for source in self.world.light_sources:
+            extra = source.radiance(self, g)
+            if extra is not None:
+                radiance = radiance + (extra[..., None] if radiance.ndim == 3 and extra.ndim == 2 else extra)
         if cfg.camera_blur_px > 0:
             radiance = cv2.GaussianBlur(radiance, (0, 0), cfg.camera_blur_px)
         electrons = radiance * np.float32(self._sensitivity * exposure_s)

@@ -59,7 +59,9 @@ class World:
     projector_version : int
         Incremented whenever ``projector_image`` changes (for the renderer's caches).
     lasers_on : list of bool
-        Line-laser states (not rendered yet).
+        Line-laser states.
+    light_sources : list
+        Extra light sources the renderer adds (see :mod:`sim.render`).
     """
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray, config: SimRigConfig) -> None:
@@ -76,6 +78,7 @@ class World:
         self.projector_image: np.ndarray | None = None
         self.projector_version = 0
         self.lasers_on = [False, False]
+        self.light_sources: list = []
         log.debug("world: object %d triangles, platform %d triangles",
                   len(self.object_triangles), len(self.platform_triangles))
 
