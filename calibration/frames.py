@@ -20,6 +20,11 @@ base
     angle of zero. With the platform at angle ``theta`` (counter-clockwise
     seen from above, i.e. right-handed about +z),
     ``base_from_turntable = rotation_z(theta)``.
+board
+    A calibration board (:mod:`calibration.boards`): origin at the outer top-left
+    corner of the printed pattern (the top-left corner of the first square), +x
+    to the right along the first row, +y down the columns, +z = x cross y into
+    the board, so a camera looking at the printed face sees +z pointing away.
 """
 
 from __future__ import annotations

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import logging
+
+import numpy as np
 
 from drivers.camera import Camera
 from drivers.errors import DeviceTimeoutError
@@ -24,7 +27,11 @@ class SimCamera(Camera):
         Advanced by exposure plus readout per frame; frames are stamped with
         the start of their exposure.
     seed : int
-        With the frame's sequence number, selects the sensor noise.
+        With the world's state (:meth:`~sim.world.World.state_key`), the
+        exposure and gain, and how many frames of that same state this camera
+        has taken before, selects the sensor noise; so a frame does not depend
+        on how many other frames were taken before it (a resumed session
+        recaptures exactly the frames an uninterrupted one took).
     exposure_s, gain : float
         Initial settings (the rig configuration's defaults when built by
         :func:`sim.rig.open_simulated_rig`).
@@ -38,6 +45,7 @@ class SimCamera(Camera):
         self._seed = int(seed)
         self._sequence = 0
         self._readout_s = renderer.world.config.camera_readout_s
+        self._repeats: dict[bytes, int] = {}
 
     def _resolution(self) -> tuple[int, int]:
         return (self._renderer.camera.width, self._renderer.camera.height)
@@ -48,8 +56,14 @@ class SimCamera(Camera):
             raise DeviceTimeoutError(f"{self.name}: a frame takes {duration_s:.3f} s (exposure plus "
                                      f"readout) but the timeout is {timeout_s:.3f} s; raise timeout_s")
         start_s = self._clock.now_s
+        key = self._renderer.world.state_key() + np.float64(self._exposure_s).tobytes() \
+            + np.float64(self._gain).tobytes()
+        repeat = self._repeats.get(key, 0)
+        self._repeats[key] = repeat + 1
+        noise_id = int.from_bytes(hashlib.blake2b(key + repeat.to_bytes(4, "little"), digest_size=7).digest(),
+                                  "little")
         image = self._renderer.render(exposure_s=self._exposure_s, gain=self._gain,
-                                      sequence=self._sequence, seed=self._seed)
+                                      sequence=noise_id, seed=self._seed)
         self._clock.advance(duration_s)
         frame = Frame(image=image, timestamp_s=start_s, sequence=self._sequence,
                       exposure_s=self._exposure_s, gain=self._gain)

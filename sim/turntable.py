@@ -11,8 +11,9 @@ where ``backlash`` is 0 after a move in the positive direction and
 ``+backlash_deg`` after a move in the negative direction (the platform lags
 behind the motor by the gear play; a zero-length move keeps the previous
 direction, and the stage starts as if it had last moved positively), and
-``error`` is drawn from N(0, ``angle_error_std_deg``) for every move (seeded;
-a move to the current position draws no new error). Homing changes the report,
+``error`` is drawn from N(0, ``angle_error_std_deg``) for every move, seeded
+by the seed and the move's target (so a resumed session lands where an
+uninterrupted one did; a move to the current position draws no new error). Homing changes the report,
 not the platform. Moves take virtual time: distance / speed + settling.
 """
 
@@ -45,7 +46,7 @@ class SimTurntable(Turntable):
         super().__init__(name)
         self._world = world
         self._clock = clock
-        self._rng = np.random.default_rng([int(seed), 2])
+        self._seed = int(seed)
         self._motor_deg = 0.0
         self._home_deg = 0.0
         self._reported_deg = 0.0
@@ -72,12 +73,19 @@ class SimTurntable(Turntable):
             self._reported_deg = angle_deg
             return
         self._backlash_now_deg = cfg.backlash_deg if delta < 0 else 0.0
-        self._error_deg = float(self._rng.normal(0.0, cfg.angle_error_std_deg)) if cfg.angle_error_std_deg > 0 else 0.0
+        self._error_deg = self._move_error_deg(target) if cfg.angle_error_std_deg > 0 else 0.0
         self._motor_deg = target
         self._reported_deg = angle_deg
         self._update_world()
         self._clock.advance(abs(delta) / cfg.turntable_speed_deg_s + cfg.turntable_settle_s)
         log.debug("%s: reported %.3f deg, true %.4f deg", self.name, angle_deg, self._world.true_angle_deg)
+
+    def _move_error_deg(self, target_motor_deg: float) -> float:
+        """The positioning error of a move to ``target_motor_deg``: seeded by the seed and the target,
+        so the same move lands in the same place in any process (a resumed session)."""
+        cfg = self._world.config
+        key = int(round(target_motor_deg * 1e6)) & 0xFFFFFFFFFFFF
+        return float(np.random.default_rng([self._seed, 2, key]).normal(0.0, cfg.angle_error_std_deg))
 
     def _home(self) -> None:
         self._home_deg = self._motor_deg

@@ -10,6 +10,7 @@ into the turntable frame for the current angle instead of rebuilding the scene.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 
 import numpy as np
@@ -79,6 +80,9 @@ class World:
         self.projector_version = 0
         self.lasers_on = [False, False]
         self.light_sources: list = []
+        self.projector_digest = b""
+        #: Callables returning bytes of any further state frames depend on (e.g. a board's pose).
+        self.state_extras: list = []
         log.debug("world: object %d triangles, platform %d triangles",
                   len(self.object_triangles), len(self.platform_triangles))
 
@@ -89,6 +93,23 @@ class World:
     def set_projector_image(self, image: np.ndarray | None) -> None:
         self.projector_image = None if image is None else np.array(image, dtype=np.uint8, copy=True)
         self.projector_version += 1
+        self.projector_digest = b"" if image is None else hashlib.blake2b(
+            self.projector_image.tobytes(), digest_size=8).digest()
+
+    def state_key(self) -> bytes:
+        """A digest of everything a camera frame depends on (angle, projector image, lasers).
+
+        The simulated camera seeds its noise with it, so the same scene state
+        gives the same frame in any process: a view captured again after an
+        interrupted session is the frame an uninterrupted one would have had.
+        """
+        h = hashlib.blake2b(digest_size=8)
+        h.update(np.float64(self.true_angle_deg).tobytes())
+        h.update(self.projector_digest)
+        h.update(bytes(bool(on) for on in self.lasers_on))
+        for extra in self.state_extras:
+            h.update(extra())
+        return h.digest()
 
     def turntable_from_rig(self) -> np.ndarray:
         """Rig frame to turntable frame at the current true angle."""
