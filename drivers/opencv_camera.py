@@ -139,6 +139,7 @@ class OpenCVCamera(Camera):
                                       f"choose a resolution the camera lists (v4l2-ctl --list-formats-ext)")
             self._sequence = 0
             super()._open()                               # applies exposure and gain
+            self._read_unmanaged_settings()
             if not cap.grab():
                 raise DeviceError(f"{self.name} opened but delivers no frames; check that no other program "
                                   f"uses it, reconnect it and try again")
@@ -188,6 +189,17 @@ class OpenCVCamera(Camera):
         if self._strict:
             raise DeviceError(msg)
         log.warning(msg)
+
+    def _read_unmanaged_settings(self) -> None:
+        """Report the camera's own exposure and gain (best effort) where this driver does not set them."""
+        if not self._manual_exposure:
+            value = self._exposure_from_driver(self._cap.get(cv2.CAP_PROP_EXPOSURE))
+            if self.exposure_range_s[0] <= value <= self.exposure_range_s[1]:
+                self._exposure_s = value
+        if not self._manual_gain:
+            value = self._cap.get(cv2.CAP_PROP_GAIN)
+            if self.gain_range[0] <= value <= self.gain_range[1]:
+                self._gain = float(value)
 
     def _set_exposure(self, exposure_s: float) -> None:
         if not self._manual_exposure or self._cap is None:

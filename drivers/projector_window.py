@@ -38,6 +38,8 @@ INSTALL_HINT = "install the projector extra: pip install 'scanner[projector]'"
 def import_pygame():
     """pygame, or a :class:`DeviceError` saying how to install it."""
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    # SDL minimises a full-screen window when another window gets the focus; a projector must stay up.
+    os.environ.setdefault("SDL_VIDEO_MINIMIZE_ON_FOCUS_LOSS", "0")
     try:
         import pygame
     except ImportError:

@@ -1,0 +1,167 @@
+"""Measuring how many camera frames a projected pattern takes to appear.
+
+A projector shows a new image some time after :meth:`Projector.show` returns
+(compositor, projector electronics), and a camera may deliver frames exposed
+before that. The measurement alternates full white and full black frames and
+captures ``max_frames`` consecutive camera frames after each change; the
+latency of one change is the index of the first captured frame from which
+the image stays at its new level (within 10 % of the contrast). Frame 0 is
+the first frame captured after ``show()`` returned, so a latency of 0 means
+the very next frame is usable: the value is the number of frames capture must
+discard after each pattern (``settle_frames``).
+
+Only the pixels the projector lights are looked at: a first white/black pair
+finds them (those brightening by at least half the 99th percentile of the
+change), so a projector covering part of the image still measures cleanly.
+The result is the median over all changes, rounded up; the spread is kept
+as a quality figure. Hand-written because it is a few lines of statistics on
+image means, tied to the device interfaces.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration.errors import ScannerError
+from calibration.rig_calibration import RigCalibration
+from drivers.camera import Camera
+from drivers.projector import Projector
+
+log = logging.getLogger(__name__)
+
+_SETTLED_FRACTION = 0.1        # a frame is settled within this fraction of the contrast of its final level
+
+
+@dataclass(frozen=True)
+class LatencyResult:
+    """The measured projector latency.
+
+    Attributes
+    ----------
+    frames : int
+        Camera frames to discard after showing a pattern (median over changes, rounded up).
+    per_change_frames : tuple of int
+        The latency of each white/black change, in the order measured.
+    contrast : float
+        Mean white minus mean black level over the lit pixels, in camera grey levels.
+    lit_fraction : float
+        Fraction of the image the projector lights.
+    frame_period_s : float or None
+        Median spacing of the camera's frame timestamps, when they advance.
+    """
+
+    frames: int
+    per_change_frames: tuple[int, ...]
+    contrast: float
+    lit_fraction: float
+    frame_period_s: float | None
+
+    def quality(self) -> dict:
+        """JSON-ready figures for ``RigCalibration.quality["projector_latency"]``."""
+        return {"frames": self.frames, "per_change_frames": list(self.per_change_frames),
+                "max_frames": max(self.per_change_frames), "contrast": self.contrast,
+                "lit_fraction": self.lit_fraction, "frame_period_s": self.frame_period_s}
+
+    def store_in(self, calibration: RigCalibration) -> None:
+        """Set ``projector_latency_frames`` and the quality figures of ``calibration``."""
+        calibration.projector_latency_frames = self.frames
+        calibration.quality["projector_latency"] = self.quality()
+
+
+def settle_frames(calibration: RigCalibration | None, *, default: int = 0) -> int:
+    """Frames to discard after each pattern: the measured latency, else ``default``."""
+    if calibration is None or calibration.projector_latency_frames is None:
+        return default
+    return int(calibration.projector_latency_frames)
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image, dtype=np.float32)
+    return img.mean(axis=2) if img.ndim == 3 else img
+
+
+def _burst(camera: Camera, n: int) -> tuple[list[np.ndarray], list[float], float]:
+    """``n`` consecutive frames as float grey images, their timestamps and the pixel range."""
+    frames = [camera.capture() for _ in range(n)]
+    full_scale = 65535.0 if frames[0].image.dtype == np.uint16 else 255.0
+    return [_grey(f.image) for f in frames], [f.timestamp_s for f in frames], full_scale
+
+
+def _settled_index(levels: np.ndarray, final: float, tolerance: float) -> int:
+    """First index from which every level is within ``tolerance`` of ``final``."""
+    off = np.abs(levels - final) > tolerance
+    return int(np.flatnonzero(off)[-1] + 1) if off.any() else 0
+
+
+def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, max_frames: int = 8,
+                    min_contrast_fraction: float = 0.03) -> LatencyResult:
+    """Measure the camera frames between ``projector.show()`` and seeing the new image.
+
+    Parameters
+    ----------
+    camera, projector : open devices
+        The camera must see a surface lit by the projector (e.g. a white board).
+    cycles : int
+        Black-then-white cycles measured (after a white/black pair that finds the lit pixels).
+    max_frames : int
+        Frames captured after each change; must exceed the latency by at least 3.
+    min_contrast_fraction : float
+        Smallest white-black change accepted, as a fraction of the pixel range.
+
+    Raises
+    ------
+    ScannerError
+        The camera does not see the projector, or the image never settles
+        within ``max_frames``.
+    """
+    if cycles < 1 or max_frames < 4:
+        raise ValueError(f"need cycles >= 1 and max_frames >= 4, got {cycles} and {max_frames}")
+    w, h = projector.resolution
+    white = np.full((h, w), 255, np.uint8)
+    black = np.zeros((h, w), np.uint8)
+
+    projector.show(black)
+    dark, _, _ = _burst(camera, max_frames)
+    projector.show(white)
+    bright, stamps, full_scale = _burst(camera, max_frames)
+    change = bright[-1] - dark[-1]
+    p99 = float(np.percentile(change, 99))
+    if p99 < min_contrast_fraction * full_scale:
+        raise ScannerError("the camera does not see the projector: point it at a white surface in the "
+                           f"projector's light (white and black frames differ by only {p99:.1f} grey "
+                           f"levels), check the projector is on and the exposure is not saturated")
+    lit = change > 0.5 * p99
+
+    per_change: list[int] = []
+    contrasts = []
+    for _ in range(cycles):
+        finals = {}
+        for name, image in (("black", black), ("white", white)):     # the warm-up ended on white
+            projector.show(image)
+            grey, _, _ = _burst(camera, max_frames)
+            levels = np.array([g[lit].mean() for g in grey])
+            finals[name] = float(np.median(levels[-2:]))
+            finals[name + "_levels"] = levels
+        contrast = finals["white"] - finals["black"]
+        if contrast < 0.5 * p99:
+            raise ScannerError(f"the projected white/black contrast dropped to {contrast:.1f} grey levels "
+                               f"(from {p99:.1f}) during the measurement; keep the scene and lighting still "
+                               f"and measure again")
+        contrasts.append(contrast)
+        for name in ("black", "white"):
+            k = _settled_index(finals[name + "_levels"], finals[name], _SETTLED_FRACTION * contrast)
+            if k > max_frames - 3:
+                raise ScannerError(f"the image did not settle within {max_frames} frames after a change "
+                                   f"to {name}; raise max_frames (the projector or camera is slower)")
+            per_change.append(k)
+    projector.blank()
+    frames = math.ceil(float(np.median(per_change)))
+    steps = np.diff(np.asarray(stamps, dtype=float))
+    period = float(np.median(steps)) if steps.size and np.median(steps) > 0 else None
+    result = LatencyResult(frames, tuple(per_change), float(np.median(contrasts)), float(lit.mean()), period)
+    log.info("projector latency: %d frame(s) (per change %s)", frames, per_change)
+    return result
