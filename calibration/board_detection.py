@@ -3,8 +3,9 @@
 All the detection is OpenCV's; this module only chains its detectors so that real photographs
 under room light are found: ``findChessboardCornersSB`` (exhaustive search, accurate corners)
 first, then the classic ``findChessboardCorners`` with ``cornerSubPix``, each on the image and on
-a CLAHE-equalised copy. ChArUco boards go through ``aruco.CharucoDetector`` in both the current
-and the legacy (OpenCV < 4.6) layout, keeping whichever finds more corners.
+a CLAHE-equalised copy. ChArUco boards go through ``aruco.ArucoDetector`` (markers, found once) and
+``aruco.CharucoDetector`` (corners from those markers) in both the current and the legacy
+(OpenCV < 4.6) layout, keeping whichever finds more corners.
 """
 
 from __future__ import annotations
@@ -27,17 +28,32 @@ def _clahe(grey: np.ndarray) -> np.ndarray:
     return cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8)).apply(grey)
 
 
-def _orient(corners: np.ndarray, pattern_size: tuple[int, int]) -> np.ndarray:
-    """Put corner 0 nearest the image's top-left when the board looks the same turned 180 degrees.
+def _orient(grey: np.ndarray, corners: np.ndarray, pattern_size: tuple[int, int]) -> np.ndarray:
+    """Order detected corners as the board frame's ids (row-major, corner 0 next to the black top-left square).
 
-    A checkerboard whose inner-corner counts add to an even number is symmetric under a half
-    turn, so the detector's start corner is arbitrary; this rule makes two cameras that see the
-    board the same way up agree on the ids.
+    The detectors may start at any end of the grid and run either way. First the order is made
+    right-handed (x along a row, y down the columns, seen from the printed face); then of the
+    two remaining orders (a half turn apart) the one whose square between corners 0 and
+    ``cols + 1`` is black wins. A board whose inner-corner counts add to an even number looks
+    the same turned half way, so there corner 0 is put nearest the image's top-left, which
+    makes two cameras seeing the board the same way up agree on the ids. (A square board,
+    cols == rows, is also ambiguous under quarter turns; that is not resolved.)
     """
     cols, rows = pattern_size
-    if (cols + rows) % 2 == 0 and corners[0].sum() > corners[-1].sum():
-        return corners[::-1].copy()
-    return corners
+    g = corners.reshape(rows, cols, 2)
+    ex, ey = g[0, -1] - g[0, 0], g[-1, 0] - g[0, 0]
+    if ex[0] * ey[1] - ex[1] * ey[0] < 0:
+        g = g[:, ::-1]
+    if (cols + rows) % 2 == 1:
+        def level(r: int, c: int) -> float:
+            centre = g[r : r + 2, c : c + 2].reshape(-1, 2).mean(axis=0).astype(np.float32)
+            return float(cv2.getRectSubPix(grey, (3, 3), (float(centre[0]), float(centre[1]))).mean())
+        rotate = level(0, 0) > level(0, 1)     # square (1, 1) of the board is black, (1, 2) white
+    else:
+        rotate = g[0, 0].sum() > g[-1, -1].sum()
+    if rotate:
+        g = g[::-1, ::-1]
+    return np.ascontiguousarray(g.reshape(-1, 2))
 
 
 def _subpix_window(corners: np.ndarray, pattern_size: tuple[int, int]) -> int:
@@ -49,57 +65,90 @@ def _subpix_window(corners: np.ndarray, pattern_size: tuple[int, int]) -> int:
 
 def detect_checkerboard(grey: np.ndarray, pattern_size: tuple[int, int]) -> np.ndarray | None:
     """(N, 2) float64 sub-pixel inner corners of a checkerboard in row-major order, or None."""
-    sb_flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
+    # CALIB_CB_ACCURACY is left out: on the real webcam views of tests/calibration its corners
+    # gave an RMS of 0.20 px against 0.14 px for cornerSubPix, which refines every detection here.
+    sb_flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
     classic_flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    candidates = (grey, None)  # None: the CLAHE copy, made only when needed
-    for attempt in range(2):
-        img = candidates[attempt] if attempt == 0 else _clahe(grey)
-        found, corners = cv2.findChessboardCornersSB(img, pattern_size, flags=sb_flags)
-        if found:
-            log.debug("checkerboard found by findChessboardCornersSB%s", " (CLAHE)" if attempt else "")
-            return _orient(corners.reshape(-1, 2).astype(np.float64), pattern_size)
-    for attempt in range(2):
-        img = grey if attempt == 0 else _clahe(grey)
-        found, corners = cv2.findChessboardCorners(img, pattern_size, flags=classic_flags)
-        if found:
+    detectors = (("findChessboardCornersSB", lambda im: cv2.findChessboardCornersSB(im, pattern_size, flags=sb_flags)),
+                 ("findChessboardCorners", lambda im: cv2.findChessboardCorners(im, pattern_size, flags=classic_flags)))
+    for name, find in detectors:
+        for equalised in (False, True):
+            found, corners = find(_clahe(grey) if equalised else grey)
+            if not found:
+                continue
+            log.debug("checkerboard found by %s%s", name, " (CLAHE)" if equalised else "")
+            corners = corners.reshape(-1, 1, 2).astype(np.float32)
             win = _subpix_window(corners.reshape(-1, 2), pattern_size)
-            corners = cv2.cornerSubPix(grey, corners.astype(np.float32), (win, win), (-1, -1), _SUBPIX_CRITERIA)
-            log.debug("checkerboard found by findChessboardCorners%s", " (CLAHE)" if attempt else "")
-            return _orient(corners.reshape(-1, 2).astype(np.float64), pattern_size)
+            corners = cv2.cornerSubPix(grey, corners, (win, win), (-1, -1), _SUBPIX_CRITERIA)
+            return _orient(grey, corners.reshape(-1, 2).astype(np.float64), pattern_size)
     return None
 
 
-def _charuco_once(grey: np.ndarray, board: CharucoBoard, legacy: bool) -> tuple[np.ndarray, np.ndarray] | None:
-    cv_board = board.cv_board(legacy=legacy)
+def _aruco_parameters():
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    detector = cv2.aruco.CharucoDetector(cv_board, cv2.aruco.CharucoParameters(), params)
-    corners, ids, _, _ = detector.detectBoard(grey)
+    return params
+
+
+def _markers(grey: np.ndarray, board: CharucoBoard) -> tuple[tuple, np.ndarray | None]:
+    """ArUco markers of the board's dictionary: on the image, or its CLAHE copy when that finds more.
+
+    Found once and shared by both layouts' corner interpolation (the marker search is the
+    expensive part of ChArUco detection).
+    """
+    detector = cv2.aruco.ArucoDetector(board.cv_board().getDictionary(), _aruco_parameters())
+    corners, ids, _ = detector.detectMarkers(grey)
+    expected = board.squares_x * board.squares_y // 2
+    if ids is None or len(ids) < max(2, expected // 4):
+        c2, i2, _ = detector.detectMarkers(_clahe(grey))
+        if i2 is not None and (ids is None or len(i2) > len(ids)):
+            corners, ids = c2, i2
+    return corners, ids
+
+
+def _charuco_corners(grey: np.ndarray, board: CharucoBoard, legacy: bool,
+                     markers: tuple[tuple, np.ndarray | None]) -> tuple[np.ndarray, np.ndarray] | None:
+    """ChArUco corners interpolated from the markers in one layout, refined on ``grey``."""
+    marker_corners, marker_ids = markers
+    if marker_ids is None or len(marker_ids) == 0:
+        return None
+    detector = cv2.aruco.CharucoDetector(board.cv_board(legacy=legacy), cv2.aruco.CharucoParameters(),
+                                         _aruco_parameters())
+    corners, ids, _, _ = detector.detectBoard(grey, None, None, marker_corners, marker_ids)
     if ids is None or len(ids) == 0:
         return None
     return np.asarray(ids).ravel().astype(int), np.asarray(corners, dtype=np.float64).reshape(-1, 2)
 
 
-def detect_charuco(grey: np.ndarray, board: CharucoBoard) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(ids, (N, 2) corners)`` of a ChArUco board (>= 6 corners, not collinear), or None."""
+def detect_charuco(grey: np.ndarray, board: CharucoBoard) -> tuple[np.ndarray, np.ndarray, bool | None] | None:
+    """``(ids, (N, 2) corners, layout)`` of a ChArUco board (>= 6 corners, not collinear), or None.
+
+    Both layouts are tried unless ``board.legacy`` says which. On a partial view the wrong
+    layout can fit as well as the right one, with every id off by a square; then ``layout`` is
+    None (the current layout's corners are returned) and callers settle the layout over many
+    views. Otherwise ``layout`` is True for the legacy layout, False for the current one.
+    """
     from calibration.boards import MIN_CHARUCO_CORNERS
 
-    best = None
-    for legacy in (False, True):
-        for img in (grey, _clahe(grey)) if legacy is False else (grey,):
-            found = _charuco_once(img, board, legacy)
-            if found is not None and (best is None or found[0].size > best[1][0].size):
-                best = (legacy, found)
-            if best is not None and best[1][0].size >= 0.5 * len(board.corner_points()):
+    total = len(board.corner_points())
+    markers = _markers(grey, board)
+    results: dict[bool, tuple[np.ndarray, np.ndarray]] = {}
+    for legacy in (False, True) if board.legacy is None else (board.legacy,):
+        found = _charuco_corners(grey, board, legacy, markers)
+        if found is not None:
+            results[legacy] = found
+            if found[0].size == total:   # every corner: the other layout cannot fit as well
                 break
-        if best is not None and best[1][0].size >= 0.5 * len(board.corner_points()):
-            break
-    if best is None:
+    if not results:
         return None
-    legacy, (ids, corners) = best
+    legacy = max(results, key=lambda k: (results[k][0].size, not k))
+    ids, corners = results[legacy]
+    layout: bool | None = legacy
+    if board.legacy is None and len(results) == 2 and results[True][0].size == results[False][0].size:
+        layout = None
     if ids.size < MIN_CHARUCO_CORNERS:
         return None
     if board.cv_board(legacy=legacy).checkCharucoCornersCollinear(ids.reshape(-1, 1).astype(np.int32)):
         return None
     order = np.argsort(ids)
-    return ids[order], corners[order]
+    return ids[order], corners[order], layout

@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -66,6 +66,9 @@ class BoardDetection:
     ids: np.ndarray
     image_points: np.ndarray
     object_points: np.ndarray
+    #: ChArUco: True/False if the view shows the legacy/current layout, None if it cannot tell
+    #: (partial views that both fit; ids then follow the current layout) and for checkerboards.
+    legacy_layout: bool | None = None
 
     def __len__(self) -> int:
         return int(self.ids.size)
@@ -161,13 +164,19 @@ class CheckerBoard(_BoardBase):
 
 @dataclass(frozen=True, eq=False)
 class CharucoBoard(_BoardBase):
-    """OpenCV's ChArUco board: ``squares_x`` x ``squares_y`` squares with ArUco markers in the white ones."""
+    """OpenCV's ChArUco board: ``squares_x`` x ``squares_y`` squares with ArUco markers in the white ones.
+
+    ``legacy`` is the marker layout: False for OpenCV >= 4.6, True for boards made by older
+    OpenCV (they differ when ``squares_y`` is even), None to find out from the images
+    (:func:`calibration.intrinsics.calibrate_camera` then settles on the layout most views show).
+    """
 
     squares_x: int
     squares_y: int
     square_m: float
     marker_m: float
     dictionary: str
+    legacy: bool | None = None
 
     @property
     def spec(self) -> str:
@@ -178,8 +187,9 @@ class CharucoBoard(_BoardBase):
     def squares(self) -> tuple[int, int]:
         return (self.squares_x, self.squares_y)
 
-    def cv_board(self, *, legacy: bool = False):
-        """The ``cv2.aruco.CharucoBoard`` (``legacy``: OpenCV < 4.6 layout)."""
+    def cv_board(self, *, legacy: bool | None = None):
+        """The ``cv2.aruco.CharucoBoard`` (``legacy``: OpenCV < 4.6 layout; default the board's own)."""
+        legacy = bool(self.legacy) if legacy is None else legacy
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         b = cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_m, self.marker_m, d)
         b.setLegacyPattern(legacy)
@@ -189,7 +199,7 @@ class CharucoBoard(_BoardBase):
         """(N, 3) board-frame points of the chessboard corners, in OpenCV's id order."""
         return np.asarray(self.cv_board().getChessboardCorners(), dtype=np.float64).reshape(-1, 3)
 
-    def texture(self, *, pixels_per_m: float, margin_m: float = 0.0, legacy: bool = False) -> np.ndarray:
+    def texture(self, *, pixels_per_m: float, margin_m: float = 0.0, legacy: bool | None = None) -> np.ndarray:
         """(H, W) uint8 image of the board (255 white, 0 black) with a white margin."""
         board = self.cv_board(legacy=legacy)
         x, y = self._pixel_grid(pixels_per_m, margin_m)
@@ -224,8 +234,8 @@ class CharucoBoard(_BoardBase):
         found = detect_charuco(_grey(image), self)
         if found is None:
             return None
-        ids, corners = found
-        return BoardDetection(ids, corners, self.corner_points()[ids])
+        ids, corners, legacy = found
+        return BoardDetection(ids, corners, self.corner_points()[ids], legacy)
 
 
 Board = CheckerBoard | CharucoBoard
@@ -305,8 +315,9 @@ def parse_board(spec: str | os.PathLike) -> Board:
             if kind == "checkerboard":
                 return _make(kind, tuple(int(v) for v in d["inner_corners"]), float(d["square_m"]), None, None)
             if kind == "charuco":
-                return _make(kind, tuple(int(v) for v in d["squares"]), float(d["square_m"]),
-                             float(d["marker_m"]), str(d["dictionary"]))
+                board = _make(kind, tuple(int(v) for v in d["squares"]), float(d["square_m"]),
+                              float(d["marker_m"]), str(d["dictionary"]))
+                return replace(board, legacy=None if d.get("legacy") is None else bool(d["legacy"]))
             raise KeyError("type")
         except FileNotFoundError:
             raise ScannerError(f"board file {path} does not exist; {_SPEC_HELP}") from None
