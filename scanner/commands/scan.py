@@ -1,0 +1,98 @@
+"""``scanner scan``: capture a session from a rig file (every frame to disk first), then reconstruct it.
+
+An interrupted scan (Ctrl-C, SIGTERM, a device fault) ends with one line
+saying what happened and the exact command that resumes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import signal
+import sys
+from pathlib import Path
+
+from calibration.errors import ScannerError
+from scanner.commands.args import int_at_least
+
+NAME = "scan"
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so every ``with`` block closes its devices."""
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("scan", help="capture a scan session from a rig file, then reconstruct it",
+                       description="Capture every frame of a scan to a session folder (lossless PNG, a "
+                                   "manifest, checksums), then reconstruct a mesh. An interrupted session is "
+                                   "continued with --resume, without recapturing finished stations.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--rig", type=Path, help="rig file (TOML; see examples/)")
+    src.add_argument("--resume", type=Path, metavar="SESSION", help="continue an interrupted session")
+    p.add_argument("--out", type=Path, help="new session folder (with --rig)")
+    p.add_argument("--method", default=None, help="scan method (default: the rig file's [scan] method)")
+    p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
+    p.add_argument("--no-reconstruct", action="store_true", help="only capture")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+def _resume_command(session: Path) -> str:
+    return f"scanner scan --resume {shlex.quote(str(session))}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from drivers.errors import DeviceError
+    from scanner.scan_session import resume_scan, start_scan
+    from scanner.session_capture import CaptureFault
+
+    if args.rig is not None and args.out is None:
+        raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
+    if args.resume is not None and args.out is not None:
+        raise ScannerError("--resume continues the session in place; drop --out")
+    session_path = args.resume if args.resume is not None else args.out
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum, frame):
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, on_term)
+    progress = not args.no_progress
+    try:
+        if args.resume is not None:
+            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)
+        else:
+            outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress)
+    except (CaptureFault, DeviceError) as e:
+        if not (session_path / "session.json").exists():
+            raise
+        raise ScannerError(f"{e}; the session is intact: fix the cause, then resume with: "
+                           f"{_resume_command(session_path)}") from None
+    except KeyboardInterrupt as e:
+        what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
+        if (session_path / "session.json").exists():
+            print(f"scanner: {what}; the session is intact, resume with: {_resume_command(session_path)}",
+                  file=sys.stderr)
+        else:
+            print(f"scanner: {what} before the session was created; start again", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    summary = outcome.summary
+    total = len(outcome.session.stations)
+    print(f"session {session_path}: {total} stations ({len(summary.captured)} captured now, "
+          f"{len(summary.skipped)} already)")
+    if args.no_reconstruct:
+        return 0
+    from scanner.session_reconstruct import reconstruct_session
+
+    try:
+        result = reconstruct_session(outcome.session, progress=progress)
+    except KeyboardInterrupt:
+        print(f"scanner: interrupted during reconstruction; the capture is complete, reconstruct with: "
+              f"scanner reconstruct {shlex.quote(str(session_path))}", file=sys.stderr)
+        return 130
+    print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
+          f"watertight: {result.mesh_stats.watertight})")
+    return 0

@@ -1,0 +1,238 @@
+"""What a scan method is: it decides what to capture, and turns captured frames into range scans.
+
+A session captures generically (:mod:`scanner.session_capture`): it moves the
+turntable to each :class:`Station`, and there takes each :class:`FrameSpec`
+(a projector pattern, laser states, an exposure). The method says which
+stations and frames there are (:meth:`ScanMethod.stations`), draws its
+patterns (:meth:`ScanMethod.pattern_image`), and later reads the frames back
+through a :class:`SessionReader` to produce range scans
+(:meth:`ScanMethod.range_scans`): structured light one per station, a laser
+sweep one per group of stations.
+
+Options are a frozen dataclass per method. Those that change what is captured
+are listed in ``capture_options``: a session stores them and refuses to be
+resumed or reconstructed with other values; the others may change at
+reconstruction time (``scanner reconstruct --method-option NAME=VALUE``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from calibration.errors import ScannerError
+from calibration.rig_calibration import RigCalibration
+from scanner.range_scan import RangeScan
+from scanner.working_volume import WorkingVolume
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """One frame to take at a station.
+
+    Attributes
+    ----------
+    name : str
+        Unique within the station; also names the file (``NNN_<name>.png``).
+    pattern : str or None
+        The projector pattern id (drawn by :meth:`ScanMethod.pattern_image`);
+        None: the projector is dark.
+    lasers : tuple of bool
+        Laser ``i`` on when ``lasers[i]``; lasers beyond the tuple are off.
+    exposure_s : float or None
+        Exposure for this frame; None: the camera's configured exposure.
+    """
+
+    name: str
+    pattern: str | None = None
+    lasers: tuple[bool, ...] = ()
+    exposure_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Station:
+    """One turntable position and the frames taken there."""
+
+    index: int
+    angle_deg: float
+    frames: tuple[FrameSpec, ...]
+
+    def __post_init__(self) -> None:
+        names = [f.name for f in self.frames]
+        if len(set(names)) != len(names):
+            raise ValueError(f"station {self.index}: frame names are not unique: {names}")
+
+
+@dataclass(frozen=True)
+class ScanPlan:
+    """Where the turntable stops and at which exposures the frames are taken.
+
+    Attributes
+    ----------
+    angles_deg : tuple of float
+        Turntable angles (reported), in capture order.
+    exposures_s : tuple of float
+        Exposures of a multi-exposure capture; empty: the camera's own.
+    """
+
+    angles_deg: tuple[float, ...]
+    exposures_s: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.angles_deg:
+            raise ValueError("a scan plan needs at least one turntable angle")
+        if any(not e > 0 for e in self.exposures_s):
+            raise ValueError(f"exposures must be positive, got {list(self.exposures_s)}")
+
+    @classmethod
+    def evenly(cls, views: int, *, start_deg: float = 0.0, exposures_s: Sequence[float] = ()) -> ScanPlan:
+        """``views`` angles evenly spaced over one revolution."""
+        if views < 1:
+            raise ValueError(f"views must be at least 1, got {views}")
+        return cls(tuple(start_deg + 360.0 * i / views for i in range(views)), tuple(exposures_s))
+
+    def to_dict(self) -> dict:
+        return {"angles_deg": list(self.angles_deg), "exposures_s": list(self.exposures_s)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> ScanPlan:
+        return cls(tuple(float(a) for a in d["angles_deg"]), tuple(float(e) for e in d.get("exposures_s", ())))
+
+
+@dataclass(frozen=True)
+class StationFrames:
+    """What a method reads back about one captured station."""
+
+    index: int
+    angle_deg: float            # reported by the turntable when the station was captured
+    frame_names: tuple[str, ...]
+
+
+class SessionReader(Protocol):
+    """Read access to a captured session (implemented by :class:`scanner.session.Session`)."""
+
+    @property
+    def projector_size(self) -> tuple[int, int] | None:
+        """``(width, height)`` of the projector the session used, or None."""
+
+    def captured_stations(self) -> list[StationFrames]:
+        """The complete stations, in index order."""
+
+    def load_frames(self, index: int, names: Sequence[str]) -> np.ndarray:
+        """Frames ``names`` of station ``index`` as an (N, H, W[, 3]) array, checksums verified."""
+
+
+@dataclass(eq=False)
+class MethodScan:
+    """A range scan produced by a method, with a label naming its file in ``scans/``."""
+
+    label: str
+    scan: RangeScan
+    timings_s: dict[str, float] = field(default_factory=dict)
+    products: Any = None        # method-specific intermediate maps (previews, diagnostics)
+
+
+@dataclass(frozen=True)
+class DeviceNeeds:
+    """The devices a method uses besides the camera."""
+
+    projector: bool = False
+    lasers: int = 0
+    turntable: bool = True
+
+
+class ScanMethod(ABC):
+    """A scan method; subclasses set ``name``, ``Options`` and ``capture_options``.
+
+    Construct with :meth:`with_options` (from typed values or strings).
+    """
+
+    name: ClassVar[str]
+    Options: ClassVar[type]
+    capture_options: ClassVar[tuple[str, ...]] = ()
+    #: Whether frames are stored in colour (else colour cameras' frames are stored grey).
+    colour: ClassVar[bool] = False
+
+    def __init__(self, options: Any = None) -> None:
+        self.options = self.Options() if options is None else options
+        if not isinstance(self.options, self.Options):
+            raise TypeError(f"{self.name} options must be {self.Options.__name__}, got {type(self.options)}")
+
+    @classmethod
+    def with_options(cls, values: Mapping[str, Any] | None = None) -> ScanMethod:
+        """The method with option fields replaced (strings are converted to the field's type)."""
+        return cls(parse_options(cls.Options, values or {}, what=f"method {cls.name!r}"))
+
+    def options_dict(self, *, capture_only: bool = False) -> dict:
+        d = dataclasses.asdict(self.options)
+        return {k: v for k, v in d.items() if k in self.capture_options} if capture_only else d
+
+    @abstractmethod
+    def needs(self) -> DeviceNeeds:
+        """Which devices the method drives."""
+
+    @abstractmethod
+    def stations(self, plan: ScanPlan, *, projector_size: tuple[int, int] | None) -> list[Station]:
+        """The stations to capture for ``plan``."""
+
+    def pattern_image(self, pattern: str, projector_size: tuple[int, int]) -> np.ndarray:
+        """The (height, width) or (height, width, 3) uint8 image of pattern id ``pattern``."""
+        raise ScannerError(f"method {self.name!r} has no projector patterns (asked for {pattern!r})")
+
+    @abstractmethod
+    def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
+                    volume: WorkingVolume) -> Iterator[MethodScan]:
+        """Range scans from the captured frames, posed from the reported turntable angles."""
+
+
+def parse_options(cls: type, values: Mapping[str, Any], *, what: str) -> Any:
+    """An instance of dataclass ``cls`` from ``values``; strings are converted to the field types.
+
+    Unknown names or values that do not convert are a :class:`ScannerError`
+    naming the valid options.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ScannerError(f"unknown option(s) {', '.join(unknown)} for {what}; "
+                           f"valid options: {', '.join(sorted(fields)) or 'none'}")
+    hints = typing.get_type_hints(cls)
+    converted = {name: _convert(value, hints[name], name=name, what=what) for name, value in values.items()}
+    try:
+        return cls(**converted)
+    except (TypeError, ValueError) as e:
+        raise ScannerError(f"bad option for {what}: {e}") from None
+
+
+def _convert(value: Any, hint: Any, *, name: str, what: str) -> Any:
+    args = typing.get_args(hint)
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        if type(None) in args and (value is None or (isinstance(value, str)
+                                                     and value.lower() in ("none", "null"))):
+            return None
+        hint = next(a for a in args if a is not type(None))
+    try:
+        if hint is bool:
+            if isinstance(value, str):
+                if value.lower() in ("1", "true", "yes", "on"):
+                    return True
+                if value.lower() in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        if hint in (int, float, str):
+            if hint is int and isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            return hint(value)
+    except ValueError:
+        raise ScannerError(f"option {name}={value!r} of {what} is not a valid "
+                           f"{getattr(hint, '__name__', hint)}") from None
+    return value
