@@ -63,6 +63,8 @@ def _column_plane_depth(a: np.ndarray, rays: np.ndarray, projector_from_camera: 
 def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear samples of a float32 image at (x, y), as a flat array (OpenCV's remap, in rows)."""
     n = len(x)
+    if n == 0:
+        return np.zeros(0, np.float32)
     width = 4096                        # cv2.remap wants maps narrower than 32767
     rows = -(-n // width)
     mx = np.zeros(rows * width, np.float32)

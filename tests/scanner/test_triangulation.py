@@ -58,3 +58,11 @@ def test_triangulate_columns_only_and_quantised():
     scan_q = triangulate(cam, proj, c_from_p, np.round(px), np.round(np.where(inside, uv[..., 1], np.nan)))
     err_q = np.abs((scan_q.points[scan_q.valid] @ n) - d)
     assert 1e-5 < np.median(err_q) < 3e-3
+
+
+def test_nothing_decoded_gives_an_empty_scan():
+    cam = CameraModel.from_fov(32, 24, hfov_deg=40)
+    proj = CameraModel.from_fov(40, 30, hfov_deg=40)
+    nan = np.full((24, 32), np.nan, np.float32)
+    scan = triangulate(cam, proj, frames.make_transform(np.eye(3), [0.2, 0, 0]), nan, nan)
+    assert scan.count == 0 and not scan.valid.any()
