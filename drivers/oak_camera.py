@@ -13,9 +13,10 @@ light on OAK-D Pro), ``readCalibration()`` and ``node.StereoDepth``.
 Fresh frames: a frame is returned only when its exposure started after the
 call started (``getTimestamp(CameraExposureOffset.START)`` is on the host's
 steady clock, i.e. ``time.monotonic()``) and it was exposed with the current
-settings (``getExposureTime``/``getSensitivity`` match, within 5 %);
-``Frame.sequence`` is the device's own frame counter, so dropped frames show
-as gaps.
+settings (``getExposureTime``/``getSensitivity`` match, within 5 %).
+``Frame.sequence`` counts the frames returned (as the ``Camera`` contract
+says: consecutive captures differ by one); the sensor streams continuously,
+so its own counter, which runs on between captures, is only logged.
 
 One pipeline owns a device at a time: use either :class:`OakCamera` or
 :class:`drivers.oak_depth.OakStereoDepth` on an OAK, not both at once.
@@ -141,6 +142,7 @@ class OakCamera(Camera):
         self._ir = {"dot_projector": float(dot_projector), "flood_light": float(flood_light)}
         self._dai = dai
         self._device = self._pipeline = self._queue = self._control = None
+        self._returned = 0
         self.colour = False
 
     def _open(self) -> None:
@@ -231,7 +233,9 @@ class OakCamera(Camera):
         image = np.asarray(msg.getFrame() if not self.colour else msg.getCvFrame()[..., ::-1])
         if image.ndim == 3 and image.shape[2] == 1:
             image = image[..., 0]
-        return Frame(image=np.ascontiguousarray(image), timestamp_s=start_s, sequence=int(msg.getSequenceNum()),
+        log.debug("%s: device frame %d", self.name, msg.getSequenceNum())
+        self._returned += 1
+        return Frame(image=np.ascontiguousarray(image), timestamp_s=start_s, sequence=self._returned - 1,
                      exposure_s=msg.getExposureTime().total_seconds(), gain=msg.getSensitivity() / 100.0)
 
     def factory_calibration(self, *, stereo: bool = True) -> RigCalibration:

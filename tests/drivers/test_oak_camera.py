@@ -255,15 +255,16 @@ def test_capture_skips_stale_frames_and_frames_with_old_settings(oak):
         oak.stale = [Msg(np.zeros((400, 640), np.uint8), time.monotonic() - 1.0, 0.008, 400, 999)]
         t0 = time.monotonic()
         f = cam.capture()
-        assert f.timestamp_s >= t0 and f.sequence != 999
+        assert f.timestamp_s >= t0 and f.sequence == 0          # counts returned frames, not the device's
         assert (f.exposure_s, f.gain) == (pytest.approx(0.008), 4.0)
         cam.exposure_s = 0.002                          # the device applies it two frames later
         seq = oak.seq
         g = cam.capture()
-        assert g.exposure_s == pytest.approx(0.002) and g.sequence >= seq + 2
+        assert g.exposure_s == pytest.approx(0.002) and oak.seq >= seq + 2   # frames with old settings skipped
+        assert g.sequence == f.sequence + 1
         assert g.image.shape == (400, 640) and g.image.dtype == np.uint8
         h = cam.capture()
-        assert h.sequence > g.sequence and h.timestamp_s > g.timestamp_s
+        assert h.sequence == g.sequence + 1 and h.timestamp_s > g.timestamp_s
 
 
 def test_settings_the_sensor_does_not_take_are_reported(oak):
