@@ -37,6 +37,8 @@ class Rig:
 
     ``calibration`` is what the rig provides (a calibration file, a device's
     factory calibration); ``ground_truth`` exists only for simulated rigs.
+    ``camera`` is the main camera; ``cameras`` holds any further ones by name
+    (e.g. ``"right"`` of a stereo pair, posed by ``calibration.stereo``).
     ``with rig:`` opens every device and closes them all in reverse order,
     also when opening one of them fails.
     """
@@ -48,9 +50,13 @@ class Rig:
     calibration: RigCalibration | None = None
     ground_truth: GroundTruth | None = None
     description: dict = field(default_factory=dict)
+    cameras: dict[str, Camera] = field(default_factory=dict)
+    #: Who places the calibration board (``scanner.calibration_session.BoardOperator``); None: nobody.
+    operator: object | None = None
 
     def devices(self) -> list:
-        return [d for d in (self.camera, self.projector, self.turntable, self.laser) if d is not None]
+        return [d for d in (self.camera, *self.cameras.values(), self.projector, self.turntable, self.laser)
+                if d is not None]
 
     def __enter__(self) -> "Rig":
         self._stack = contextlib.ExitStack()

@@ -29,11 +29,54 @@ class SimGroundTruth:
     """
 
     def __init__(self, world: World, renderer: Renderer, turntable: SimTurntable,
-                 object_from_input: np.ndarray) -> None:
+                 object_from_input: np.ndarray, *, renderers: dict[str, Renderer] | None = None) -> None:
         self._world = world
         self._renderer = renderer
         self._turntable = turntable
         self.object_from_input = np.array(object_from_input, dtype=float)
+        self._renderers = dict(renderers or {"camera": renderer})
+
+    def for_camera(self, name: str) -> SimGroundTruth:
+        """The same truth with the per-pixel methods (depth, points, masks, projector coordinates)
+        in the frame and pixels of camera ``name`` ("camera" or, on a stereo rig, "right")."""
+        if name not in self._renderers:
+            raise ValueError(f"no camera {name!r}; this rig has {sorted(self._renderers)}")
+        return SimGroundTruth(self._world, self._renderers[name], self._turntable, self.object_from_input,
+                              renderers=self._renderers)
+
+    def board_pose(self) -> tuple[np.ndarray, str] | None:
+        """``(frame_from_board, frame)`` of the board in the scene (frame "turntable" or "rig"), or None.
+
+        The "rig" frame is the turntable frame at true angle 0, i.e. the base frame of
+        :meth:`calibration` rotated by ``-home_offset``; prefer :meth:`camera_from_board`.
+        """
+        board = self._world.board
+        return None if board is None else (board.frame_from_board.copy(), board.frame)
+
+    def camera_from_board(self) -> np.ndarray:
+        """The true board pose in this camera's frame at the current turntable angle."""
+        board = self._world.board
+        if board is None:
+            raise ValueError("no board in the scene; call world.set_board first")
+        return frames.invert(self._renderer.rig_from_camera) @ board.rig_from_board(self._world.true_angle_deg)
+
+    def project_board_points(self, points_board: np.ndarray, *, device: str = "camera") -> np.ndarray:
+        """True pixel ``(x, y)`` of board-frame points (N, 3) in this camera or the projector, (N, 2).
+
+        Visibility is not checked (see :meth:`board_mask` and :meth:`projector_coordinates`).
+        """
+        camera_from_board = self.camera_from_board()
+        if device == "camera":
+            return self._renderer.camera.project(frames.apply(camera_from_board, points_board))[0]
+        if device == "projector":
+            projector_from_board = frames.invert(self._renderer.camera_from_projector) @ camera_from_board
+            return self._renderer.projector.project(frames.apply(projector_from_board, points_board))[0]
+        raise ValueError(f"device must be 'camera' or 'projector', got {device!r}")
+
+    def board_mask(self) -> np.ndarray:
+        """(H, W) bool: the pixel centre sees the board (any face)."""
+        g = self._renderer.geometry()
+        return g.image(g.geometry_id == self._world.board_id, False)
 
     def object_mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """The placed object: vertices (N, 3) float64 in the turntable frame, triangles (M, 3) int32."""

@@ -27,7 +27,25 @@ from a generator seeded with ``(seed, sequence)``, so a frame depends only on
 the scene, the settings, the seed and the frame number.
 
 RGB: if the projector shows an (h, w, 3) image the capture is (H, W, 3)
-(grey surfaces, three channels rendered independently); otherwise (H, W).
+(three channels rendered independently, surfaces at their grey albedo);
+otherwise (H, W). With ``camera_colour`` the camera is an RGB camera: frames
+are always (H, W, 3), each channel sees its own albedo (a grey pattern lights
+all three, an RGB pattern each its own), with ``colour_crosstalk`` mixing the
+channels before the sensor noise. A monochrome camera sees the luminance of
+RGB albedo (:data:`sim.materials.LUMINANCE`).
+
+Materials, the calibration board and the hard-surface effects: each geometry
+id has a :class:`~sim.materials.Material` (textures are evaluated at the hit
+point, the board's print averaged over each pixel's footprint); the board of
+``world.board`` is intersected analytically (:mod:`sim.board_prop`), merged
+with the scene hits (nearest wins) and tested by every shadow ray, and the
+scene's triangles shadow it. The specular lobe, subsurface spread and
+interreflection of :mod:`sim.light_transport` are applied in step 2 when
+turned on; with all of them off and a monochrome camera, step 2 is the exact
+expression above (frames are bit-identical to the renderer without them).
+
+A renderer renders one camera: the rig's main camera by default, or any other
+(``camera_model``, ``rig_from_camera``), e.g. the second camera of a stereo rig.
 """
 
 from __future__ import annotations
@@ -41,6 +59,7 @@ import numpy as np
 import open3d as o3d
 
 from calibration import frames
+from sim import board_prop, light_transport
 from sim.world import World
 
 log = logging.getLogger(__name__)
@@ -65,11 +84,12 @@ class ViewGeometry:
     shape : (H, W)
     index : (K,) int64
     geometry_id : (K,) int64
-        World geometry id of each hit (``World.object_id`` / ``platform_id``).
+        World geometry id of each hit (``World.object_id`` / ``platform_id`` / ``board_id``).
     points_camera, normals_camera : (K, 3) float64
         Hit points and facet normals (towards the camera) in the camera frame;
         ``points_camera[:, 2]`` is the depth.
     albedo : (K,) float64
+        Grey (luminance) albedo; the board's print averaged over each pixel's footprint.
     projector_xy : (K, 2) float64
         Continuous projector pixel coordinates of the hit points (pixel centres at integers).
     lit : (K,) bool
@@ -79,7 +99,14 @@ class ViewGeometry:
     projector_gain : (H, W) float32
         albedo * peak * cos(incidence) * (d0 / d)^2 where lit, else 0.
     ambient_term : (H, W) float32
-        albedo * ambient * peak.
+        albedo * ambient * peak ((H, W, 3) for a colour camera).
+    scene_version : int
+        ``World.scene_version`` the view was computed for.
+    albedo_rgb : (K, 3) float64 or None
+        Per-channel albedo (colour camera only).
+    surface : light_transport.SurfaceMaps or None
+        The maps of the hard-surface effects and colour (None when all are off:
+        the capture then uses ``projector_gain`` and ``ambient_term`` alone).
     """
 
     angle_deg: float
@@ -95,6 +122,9 @@ class ViewGeometry:
     map_y: np.ndarray
     projector_gain: np.ndarray
     ambient_term: np.ndarray
+    scene_version: int = 0
+    albedo_rgb: np.ndarray | None = None
+    surface: light_transport.SurfaceMaps | None = None
 
     def image(self, values: np.ndarray, fill, dtype=None) -> np.ndarray:
         """Scatter per-hit ``values`` ((K,) or (K, C)) into an image, ``fill`` elsewhere."""
@@ -106,15 +136,32 @@ class ViewGeometry:
 
 
 class Renderer:
-    """Renders camera frames of a :class:`~sim.world.World`; caches the geometry of the last angle."""
+    """Renders camera frames of a :class:`~sim.world.World`; caches the geometry of the last angle.
 
-    def __init__(self, world: World) -> None:
+    Parameters
+    ----------
+    world : World
+    camera_model : CameraModel, optional
+        The rendered camera's intrinsics; the rig configuration's camera by default.
+    rig_from_camera : (4, 4), optional
+        The rendered camera's pose in the rig frame; the main camera's by default.
+    noise_stream : int
+        Selects this camera's sensor-noise stream (cameras of one rig differ).
+    """
+
+    def __init__(self, world: World, *, camera_model=None, rig_from_camera: np.ndarray | None = None,
+                 noise_stream: int = 1) -> None:
         self.world = world
         cfg = world.config
-        self.camera = cfg.camera_model()
+        self.camera = cfg.camera_model() if camera_model is None else camera_model
         self.projector = cfg.projector_model()
-        self._rig_from_camera = frames.invert(cfg.camera_from_base())
-        self._camera_from_projector = cfg.camera_from_projector()
+        if rig_from_camera is None:
+            self._rig_from_camera = frames.invert(cfg.camera_from_base())
+            self._camera_from_projector = cfg.camera_from_projector()
+        else:
+            self._rig_from_camera = np.array(rig_from_camera, dtype=float)
+            self._camera_from_projector = frames.invert(self._rig_from_camera) @ cfg.rig_from_projector()
+        self._noise_stream = int(noise_stream)
         self._d0 = cfg.projector_working_distance_m()
         self._sensitivity = cfg.sensitivity_e_per_s()
         self._geometry: ViewGeometry | None = None
@@ -125,11 +172,22 @@ class Renderer:
         x = np.linspace(0.0, 1.0, 1 << _LUT_BITS)
         self._lut = np.round(x ** cfg.gamma * levels).astype(self._out_dtype)
 
+    @property
+    def rig_from_camera(self) -> np.ndarray:
+        """Pose of the rendered camera in the rig frame (a copy)."""
+        return self._rig_from_camera.copy()
+
+    @property
+    def camera_from_projector(self) -> np.ndarray:
+        """The projector frame to the rendered camera's frame (a copy)."""
+        return self._camera_from_projector.copy()
+
     # Geometry pass.
     def geometry(self) -> ViewGeometry:
         """The view geometry at the world's current true angle (cached)."""
         angle = self.world.true_angle_deg
-        if self._geometry is None or self._geometry.angle_deg != angle:
+        g = self._geometry
+        if g is None or g.angle_deg != angle or g.scene_version != self.world.scene_version:
             t0 = time.perf_counter()
             self._geometry = self._compute_geometry(angle)
             log.debug("geometry pass at %.4f deg: %.3f s", angle, time.perf_counter() - t0)
@@ -144,16 +202,34 @@ class Renderer:
         rays[:, 3:] = frames.rotate(tt_from_cam, rays_cam)
         ans = world.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
         t = ans["t_hit"].numpy()
-        idx = np.flatnonzero(np.isfinite(t))
+        board = world.board
+        if board is None:
+            idx = np.flatnonzero(np.isfinite(t))
+            on_board = np.zeros(len(idx), bool)
+        else:   # merge the board's exact hits with the scene's: nearest wins
+            board_from_cam = frames.invert(frames.invert(self._rig_from_camera) @ board.rig_from_board(angle_deg))
+            t_board, n_board = board_prop.camera_hits(board, board_from_cam, rays_cam)
+            nearer = t_board < t
+            t = np.where(nearer, t_board, t)
+            idx = np.flatnonzero(np.isfinite(t))
+            on_board = nearer[idx]
         # Rays are (x/z, y/z, 1) in the camera frame, so t is the camera-frame depth.
         p_cam = rays_cam[idx].astype(np.float64) * t[idx, None].astype(np.float64)
         n_cam = frames.rotate(frames.invert(tt_from_cam),
                               ans["primitive_normals"].numpy()[idx].astype(np.float64))
-        n_cam[np.einsum("ij,ij->i", n_cam, p_cam) > 0] *= -1.0
         gid = ans["geometry_ids"].numpy()[idx].astype(np.int64)
+        if board is not None:
+            n_cam[on_board] = frames.rotate(frames.invert(board_from_cam), n_board[idx[on_board]])
+            gid[on_board] = world.board_id
+        n_cam[np.einsum("ij,ij->i", n_cam, p_cam) > 0] *= -1.0
         albedo = np.zeros(len(idx))
         for geometry, a in world.albedo_by_id.items():
             albedo[gid == geometry] = a
+        light_transport.textured_albedo(world, gid, p_cam, tt_from_cam, albedo)
+        if board is not None:
+            printed = on_board & (n_board[idx, 2] < 0)
+            albedo[printed] = board_prop.print_reflectance(board, board_from_cam, rays_cam, idx[printed],
+                                                           cam.width)
         # Projector light: direction, incidence, fall-off and image position (camera frame).
         to_proj = self._camera_from_projector[:3, 3] - p_cam
         dist = np.linalg.norm(to_proj, axis=1)
@@ -170,6 +246,10 @@ class Renderer:
         lit = np.zeros(len(idx), bool)
         lit[cand] = ~world.scene.test_occlusions(o3d.core.Tensor.from_numpy(shadow_rays),
                                                  tnear=_SHADOW_TNEAR_M).numpy().astype(bool)
+        if board is not None:   # the board shadows the scene (not itself: a box is convex)
+            off = cand[~on_board[cand]]
+            lit[off] &= ~board.occludes(frames.apply(board_from_cam, p_cam[off]),
+                                        frames.rotate(board_from_cam, l_cam[off]), tnear=_SHADOW_TNEAR_M)
         gain = np.where(lit, albedo * cfg.projector_peak * cos * (self._d0 / dist) ** 2, 0.0)
         geometry = ViewGeometry(
             angle_deg=angle_deg, shape=cam.shape, index=idx, geometry_id=gid, points_camera=p_cam,
@@ -181,6 +261,10 @@ class Renderer:
         geometry.projector_gain = geometry.image(gain.astype(np.float32), 0.0)
         geometry.ambient_term = geometry.image((albedo * cfg.ambient * cfg.projector_peak)
                                                .astype(np.float32), 0.0)
+        geometry.scene_version = world.scene_version
+        geometry.surface = light_transport.surface_maps(
+            world, geometry, cos=cos, l_cam=l_cam, dist=dist, d0=self._d0,
+            focal_px=float(cam.K[0, 0]), tt_from_cam=tt_from_cam)
         return geometry
 
     # Captures.
@@ -216,7 +300,11 @@ class Renderer:
         cfg = self.world.config
         g = self.geometry()
         light = self._projector_light()
-        if light is None:
+        if g.surface is not None:
+            if light is not None:
+                light = cv2.remap(light, g.map_x, g.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            radiance = light_transport.radiance(g, light, cfg)
+        elif light is None:
             radiance = g.ambient_term.copy()
         else:
             light = cv2.remap(light, g.map_x, g.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -229,10 +317,12 @@ class Renderer:
             extra = source.radiance(self, g)
             if extra is not None:
                 radiance = radiance + (extra[..., None] if radiance.ndim == 3 and extra.ndim == 2 else extra)
+        if cfg.camera_colour and cfg.colour_crosstalk > 0:
+            radiance = light_transport.crosstalk(radiance, cfg.colour_crosstalk)
         if cfg.camera_blur_px > 0:
             radiance = cv2.GaussianBlur(radiance, (0, 0), cfg.camera_blur_px)
         electrons = radiance * np.float32(self._sensitivity * exposure_s)
-        rng = np.random.default_rng([int(seed), 1, int(sequence)])
+        rng = np.random.default_rng([int(seed), self._noise_stream, int(sequence)])
         noise = rng.standard_normal(electrons.shape, dtype=np.float32)
         sigma = np.sqrt(electrons + np.float32(cfg.read_noise_e**2))
         electrons += sigma * noise

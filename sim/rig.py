@@ -7,6 +7,7 @@ import logging
 import os
 
 from drivers.rig import Rig
+from sim.calibration_operator import attach_operator
 from sim.camera import SimCamera
 from sim.clock import VirtualClock
 from sim.errors import SimConfigError
@@ -22,6 +23,10 @@ from sim.world import World
 
 log = logging.getLogger(__name__)
 
+_BOOLEANS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False,
+             "off": False}
+_TRIPLES = ("object_albedo",)   # fields that also take "r,g,b"
+
 
 def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
     """``config`` with fields replaced; numbers given as strings (from a command line) are converted."""
@@ -35,9 +40,15 @@ def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
     values = {}
     for name, value in overrides.items():
         default = getattr(config, name)
-        if isinstance(value, str) and isinstance(default, (int, float)):
+        if isinstance(value, str) and isinstance(default, bool):
+            if value.strip().lower() not in _BOOLEANS:
+                raise SimConfigError(f"sim rig option {name}={value!r} is not a boolean; "
+                                     f"give {name}=true or {name}=false")
+            value = _BOOLEANS[value.strip().lower()]
+        elif isinstance(value, str) and isinstance(default, (int, float)):
             try:
-                value = type(default)(value)
+                value = (tuple(float(v) for v in value.split(",")) if name in _TRIPLES and "," in value
+                         else type(default)(value))
             except ValueError:
                 raise SimConfigError(f"sim rig option {name}={value!r} is not a number; "
                                      f"give e.g. {name}={default!r}") from None
@@ -50,7 +61,7 @@ def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
 
 def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str = "z", seed: int = 0,
                        camera_width: int | None = None, config: SimRigConfig | None = None,
-                       **overrides) -> Rig:
+                       serial_name: str | None = None, **overrides) -> Rig:
     """A simulated structured-light turntable rig (devices not yet opened).
 
     Parameters
@@ -61,12 +72,19 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         The mesh's up axis.
     seed : int
         Seeds sensor noise and turntable errors; equal seeds give identical runs.
+    serial_name : str, optional
+        Also make this world reachable by the emulated serial boards as
+        ``sim-horus://NAME`` / ``sim-fabscan://NAME`` (:mod:`sim.firmware`), so a
+        real Horus or FabScan driver turns this rig's platform and lasers.
     camera_width : int, optional
         Render the camera at this width (same optics, e.g. 320 for tests).
     config : SimRigConfig, optional
         The rig design; defaults to :class:`SimRigConfig` ().
     **overrides
-        Fields of :class:`SimRigConfig` to change (e.g. ``ambient=0.1``).
+        Fields of :class:`SimRigConfig` to change (e.g. ``ambient=0.1``, ``stereo=True`` for a
+        second camera ``rig.cameras["right"]``, ``camera_colour=True``, ``object_specular=0.8``).
+        Strings (from a command line) are converted to the field's type: numbers, booleans
+        (true/false/1/0/yes/no) and ``r,g,b`` triples (e.g. ``object_albedo=0.8,0.3,0.2``).
 
     Returns
     -------
@@ -98,10 +116,19 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         source=None if object_path is None else str(object_path))
     world = World(vertices, triangles, config)
     clock = VirtualClock()
+    if serial_name is not None:
+        import sim.firmware
+        sim.firmware.register_world(str(serial_name), world, clock, seed=seed)
     renderer = Renderer(world)
     turntable = SimTurntable(world, clock, seed=seed)
     camera = SimCamera(renderer, clock, seed=seed, exposure_s=config.camera_exposure_s,
                        gain=config.camera_gain)
+    cameras, renderers = {}, {"camera": renderer}
+    if config.stereo:
+        renderers["right"] = Renderer(world, camera_model=config.camera_model(),
+                                      rig_from_camera=config.rig_from_camera("right"), noise_stream=3)
+        cameras["right"] = SimCamera(renderers["right"], clock, seed=seed, exposure_s=config.camera_exposure_s,
+                                     gain=config.camera_gain, name="SimCamera-right")
     description = {
         "backend": "sim",
         "object": "builtin vase" if object_path is None else str(object_path),
@@ -109,13 +136,15 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         "seed": int(seed),
         "camera": f"{renderer.camera.width}x{renderer.camera.height}",
         "projector": f"{config.projector_width}x{config.projector_height}",
+        "cameras": ["camera", *cameras],
         # What a rig file states about the hardware (a datasheet's figures, not ground truth):
         "working_radius_m": config.working_radius_m,
         "working_height_m": config.working_height_m,
         "turntable_repeatability_deg": config.angle_error_std_deg,
     }
     log.info("simulated rig: %s", description)
-    return Rig(camera=camera, projector=SimProjector(world, clock), turntable=turntable,
-               laser=SimLineLaser(world), calibration=config.true_calibration(),
-               ground_truth=SimGroundTruth(world, renderer, turntable, object_from_input),
-               description=description)
+    rig = Rig(camera=camera, projector=SimProjector(world, clock), turntable=turntable,
+              laser=SimLineLaser(world), calibration=config.true_calibration(),
+              ground_truth=SimGroundTruth(world, renderer, turntable, object_from_input, renderers=renderers),
+              description=description, cameras=cameras)
+    return attach_operator(rig, world, seed=seed)   # moves the simulated calibration board

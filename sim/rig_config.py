@@ -22,6 +22,19 @@ white on albedo 0.75 at normal incidence at the working distance, with the
 default exposure and gain 1, reads ``reference_level`` of full scale after
 gamma encoding (so scenes are realistically exposed, with some saturation
 headroom).
+
+Surfaces and effects: ``object_albedo`` is grey or an ``(r, g, b)`` triple,
+``object_colour="patches"`` gives the object a procedural texture of colour
+patches ``object_patch_mm`` across (:func:`sim.materials.colour_patches`);
+``object_specular``/``object_shininess`` (Blinn-Phong lobe),
+``object_subsurface_mm`` and ``interreflection``/``interreflection_radius_mm``
+are the hard-surface effects of :mod:`sim.light_transport`, all off by
+default and free when off. ``camera_colour`` makes the camera RGB (frames
+(H, W, 3) in R, G, B order), with ``colour_crosstalk`` between channels.
+``stereo`` adds a second camera of the same model ``stereo_baseline_m`` to the
+camera's right, toed in to the same target (``rig.cameras["right"]``; its pose
+in ``true_calibration().stereo``). Every field can be set from the command line
+(``scanner demo --rig-option NAME=VALUE``).
 """
 
 from __future__ import annotations
@@ -33,7 +46,7 @@ import numpy as np
 
 from calibration import frames
 from calibration.camera_model import CameraModel
-from calibration.rig_calibration import RigCalibration
+from calibration.rig_calibration import RigCalibration, StereoPair
 
 
 @dataclass(frozen=True)
@@ -70,8 +83,19 @@ class SimRigConfig:
     projector_gamma: float = 1.0
     projector_blur_px: float = 0.7
     ambient: float = 0.03
-    object_albedo: float = 0.75
+    object_albedo: float | tuple[float, float, float] = 0.75
     platform_albedo: float = 0.35
+    # Hard-surface effects on the object (see sim.light_transport); all off by default.
+    object_specular: float = 0.0
+    object_shininess: float = 40.0
+    object_subsurface_mm: float = 0.0
+    interreflection: float = 0.0
+    interreflection_radius_mm: float = 40.0
+    # Colour: the object's texture ("uniform" or "patches") and a colour camera.
+    object_colour: str = "uniform"
+    object_patch_mm: float = 30.0
+    camera_colour: bool = False
+    colour_crosstalk: float = 0.0
     camera_blur_px: float = 0.5
     full_well_e: float = 8000.0
     read_noise_e: float = 8.0
@@ -80,6 +104,9 @@ class SimRigConfig:
     camera_exposure_s: float = 0.02
     camera_gain: float = 1.0
     reference_level: float = 0.78
+    # A second camera (same model), ``stereo_baseline_m`` to the camera's right, toed in to the target.
+    stereo: bool = False
+    stereo_baseline_m: float = 0.15
     # Mechanics and timing.
     angle_error_std_deg: float = 0.05
     backlash_deg: float = 0.1
@@ -95,6 +122,18 @@ class SimRigConfig:
                      "reference_level", "gamma"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("object_specular", "object_subsurface_mm", "interreflection", "colour_crosstalk"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must not be negative, got {getattr(self, name)}")
+        if not (self.object_shininess > 0 and self.interreflection_radius_mm > 0 and self.object_patch_mm > 0):
+            raise ValueError("object_shininess, interreflection_radius_mm and object_patch_mm must be positive")
+        if self.colour_crosstalk > 0.5:
+            raise ValueError(f"colour_crosstalk must be at most 0.5, got {self.colour_crosstalk}")
+        if self.object_colour not in ("uniform", "patches"):
+            raise ValueError(f"object_colour must be 'uniform' or 'patches', got {self.object_colour!r}")
+        albedo = np.asarray(self.object_albedo, dtype=float)
+        if albedo.shape not in ((), (3,)) or not ((albedo >= 0) & (albedo <= 1)).all():
+            raise ValueError(f"object_albedo must be in [0, 1], one value or r,g,b; got {self.object_albedo!r}")
 
     def scaled(self, camera_width: int) -> "SimRigConfig":
         """The same rig with the camera rendered ``camera_width`` pixels wide (same optics)."""
@@ -128,6 +167,37 @@ class SimRigConfig:
         eye = self._rig_from_camera()[:3, 3] + self.baseline_m * right
         return frames.look_at(eye, self.target())
 
+    def _rig_from_right_camera(self) -> np.ndarray:
+        right = self._rig_from_camera()[:3, 0]
+        eye = self._rig_from_camera()[:3, 3] + self.stereo_baseline_m * right
+        return frames.look_at(eye, self.target())
+
+    def rig_from_camera(self, name: str = "camera") -> np.ndarray:
+        """Pose of a camera ("camera", or "right" for the second one) in the rig frame."""
+        if name == "right":
+            return self._rig_from_right_camera()
+        if name != "camera":
+            raise ValueError(f"no camera {name!r}; the sim rig has 'camera' and (with stereo) 'right'")
+        return self._rig_from_camera()
+
+    def rig_from_projector(self) -> np.ndarray:
+        """Pose of the projector in the rig frame."""
+        return self._rig_from_projector()
+
+    def right_from_camera(self) -> np.ndarray:
+        """The main camera's frame to the second (right) camera's frame."""
+        return frames.invert(self._rig_from_right_camera()) @ self._rig_from_camera()
+
+    def stereo_pair(self) -> StereoPair:
+        """The true second camera: model, ``right_from_camera`` and the E and F matrices."""
+        model = self.camera_model()
+        pose = self.right_from_camera()
+        t = pose[:3, 3]
+        tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+        e = tx @ pose[:3, :3]
+        f = np.linalg.inv(model.K).T @ e @ np.linalg.inv(model.K)
+        return StereoPair(right=model, right_from_camera=pose, E=e, F=f / f[2, 2])
+
     def camera_from_base(self) -> np.ndarray:
         """The rig frame (turntable at true angle 0) to the camera frame."""
         return frames.invert(self._rig_from_camera())
@@ -142,7 +212,8 @@ class SimRigConfig:
     def true_calibration(self) -> RigCalibration:
         return RigCalibration(camera=self.camera_model(), projector=self.projector_model(),
                               camera_from_projector=self.camera_from_projector(),
-                              camera_from_base=self.camera_from_base(), source="simulated-truth")
+                              camera_from_base=self.camera_from_base(), source="simulated-truth",
+                              stereo=self.stereo_pair() if self.stereo else None)
 
     # Photometry.
     def sensitivity_e_per_s(self) -> float:

@@ -1,0 +1,133 @@
+"""A simulated operator for calibration sessions: moves the simulated board where a person would.
+
+It implements the operator protocol of :mod:`scanner.calibration_session`: hand-held poses in
+front of the camera and projector (the board tilted 15..45 deg about varied axes, at varied
+distances, its centre spread over the view, all seeded), the board standing on the platform
+(leaning back a little, facing the camera) for the turntable-axis views, and lying flat on
+the platform for the platform plane. Attach one to a simulated rig with :func:`attach_operator`
+(the ``sim`` backend does it when it builds the rig).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+from calibration import frames
+from calibration.boards import parse_board
+from drivers.rig import Rig
+from sim.world import World
+
+#: Texture resolution of the simulated print (texels per metre): ~0.25 mm texels.
+PIXELS_PER_M = 4000.0
+MARGIN_SQUARES = 1.0
+
+
+class SimBoardOperator:
+    """Moves the board of a simulated :class:`~sim.world.World`.
+
+    Parameters
+    ----------
+    world : World
+    seed : int
+        Seeds the hand-held poses.
+    """
+
+    def __init__(self, world: World, *, seed: int = 0) -> None:
+        self._world = world
+        self._seed = int(seed)
+        self._board = None
+        self._spec = None
+        self._object_scene = None
+
+    def describe(self) -> str:
+        return "simulated operator (moves the simulated board)"
+
+    def clear_platform(self) -> None:
+        """Take the object off the platform (as a person would before calibrating).
+
+        The world's scene is swapped for one holding only the platform, with a far-away
+        sliver standing in for the object so that geometry ids keep their meaning;
+        :meth:`remove_board` puts the object back.
+        """
+        w = self._world
+        if self._object_scene is not None:
+            return
+        scene = o3d.t.geometry.RaycastingScene()
+        far = np.array([[100.0, 100.0, -100.0], [100.001, 100.0, -100.0], [100.0, 100.001, -100.0]], np.float32)
+        ids = [scene.add_triangles(o3d.core.Tensor(far), o3d.core.Tensor(np.array([[0, 1, 2]], np.uint32))),
+               scene.add_triangles(o3d.core.Tensor(w.platform_vertices.astype(np.float32)),
+                                   o3d.core.Tensor(w.platform_triangles.astype(np.uint32)))]
+        if ids != [w.object_id, w.platform_id]:
+            raise RuntimeError("the simulated scene's geometry ids changed; update the calibration operator")
+        self._object_scene, w.scene = w.scene, scene
+        w.scene_version += 1
+
+    def use_board(self, spec: str) -> None:
+        """The board the session asks for (its spec string); clears the platform."""
+        self.clear_platform()
+        if spec != self._spec:
+            self._board = parse_board(spec)
+            self._spec = spec
+            self._texture = self._board.texture(pixels_per_m=PIXELS_PER_M,
+                                                margin_m=MARGIN_SQUARES * self._board.square_m)
+
+    def _set(self, pose: np.ndarray, frame: str) -> None:
+        if self._board is None:
+            raise RuntimeError("call use_board(spec) before placing the board")
+        self._world.set_board(self._texture, pixels_per_m=PIXELS_PER_M,
+                              margin_m=MARGIN_SQUARES * self._board.square_m, pose=pose, frame=frame)
+
+    def hand_pose(self, pose_index: int) -> np.ndarray:
+        """``rig_from_board`` of hand-held pose ``pose_index`` (deterministic per seed)."""
+        cfg = self._world.config
+        rig_from_camera = frames.invert(cfg.camera_from_base())
+        rng = np.random.default_rng([self._seed, 7, int(pose_index)])
+        w_m, h_m = self._board.pattern_size_m
+        # Around and in front of the target (above the platform, clear of it), spread across the view:
+        # the centre -0.08..0.1 m sideways, 0.09 m up to 0.03 m down, 0..0.2 m nearer than the target;
+        # tilted 15..45 deg (every fourth pose 5..20 deg) about an axis in its plane.
+        target_cam = frames.apply(cfg.camera_from_base(), cfg.target())
+        offset = np.array([rng.uniform(-0.08, 0.1), rng.uniform(-0.09, 0.03), rng.uniform(-0.2, 0.0)])
+        centre = target_cam + offset
+        phi = rng.uniform(0, 2 * np.pi)
+        tilt = np.deg2rad(rng.uniform(15, 45) if pose_index % 4 else rng.uniform(5, 20))
+        r = frames.rotation_about_axis([np.cos(phi), np.sin(phi), 0.0], tilt) \
+            @ frames.rotation_about_axis([0, 0, 1], np.deg2rad(rng.uniform(-20, 20)))
+        # Turn a little towards the projector (to the camera's right) so both see the print.
+        r = frames.rotation_about_axis([0, 1, 0], np.deg2rad(-8)) @ r
+        camera_from_board = frames.make_transform(r, centre - r @ np.array([w_m / 2, h_m / 2, 0.0]))
+        return rig_from_camera @ camera_from_board
+
+    def place_board(self, pose_index: int) -> None:
+        """Hold the board at hand-held pose ``pose_index`` (fixed in the rig)."""
+        self._set(self.hand_pose(pose_index), "rig")
+
+    def place_on_platform(self, *, flat: bool) -> None:
+        """Stand the board on the platform facing the camera at angle 0, or lay it flat (print up)."""
+        w_m, h_m = self._board.pattern_size_m
+        margin = MARGIN_SQUARES * self._board.square_m
+        thickness = 0.003
+        if flat:
+            r = np.diag([1.0, -1.0, -1.0])               # board +z down: the print faces up
+            pose = frames.make_transform(r, [-w_m / 2, h_m / 2, thickness])
+        else:
+            x = np.array([1.0, 0.0, 0.0])
+            down = frames.rotation_about_axis(x, np.deg2rad(-15)) @ np.array([0.0, 0.0, -1.0])
+            r = np.stack([x, down, np.cross(x, down)], axis=1)
+            bottom = np.array([-w_m / 2, -0.03, 0.0]) - r @ np.array([0.0, h_m + margin, 0.0])
+            pose = frames.make_transform(r, bottom)
+        self._set(pose, "turntable")
+
+    def remove_board(self) -> None:
+        """Take the board away and put the object back on the platform."""
+        self._world.clear_board()
+        if self._object_scene is not None:
+            self._world.scene, self._object_scene = self._object_scene, None
+            self._world.scene_version += 1
+
+
+def attach_operator(rig: Rig, world: World, *, seed: int = 0) -> Rig:
+    """Give a simulated rig its operator (``rig.operator``); returns the rig."""
+    rig.operator = SimBoardOperator(world, seed=seed)
+    return rig
