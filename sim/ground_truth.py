@@ -85,6 +85,7 @@ class SimGroundTruth:
     def calibration(self) -> RigCalibration:
         """The true rig geometry, at the rendered camera resolution and the current homing."""
         cal = self._world.config.true_calibration()
+        cal.laser_planes = list(self._world.true_laser_planes)
         cal.camera = self._renderer.camera
         cal.camera_from_base = cal.camera_from_base @ frames.rotation_z(self._turntable.home_offset_deg)
         return cal

@@ -1,21 +1,43 @@
-"""The simulated line lasers (two), switched on and off in the shared world.
+"""The simulated line lasers, switched on and off in the shared world and rendered as laser sheets.
 
-Only their state is simulated: the renderer does not draw laser lines yet
-(a later issue), so frames look the same with the lasers on or off.
+The lasers' light is a :class:`~sim.laser_sheet.LaserSheetSource` registered in
+``world.light_sources``; it lights the scene while ``world.lasers_on[i]``
+(which is part of the world's state key, so laser-on and laser-off frames get
+their own sensor noise).
 """
 
 from __future__ import annotations
 
 from drivers.laser import LineLaser
+from sim.laser_sheet import LaserSheetConfig, LaserSheetSource
 from sim.world import World
 
 
 class SimLineLaser(LineLaser):
-    """Two line lasers whose on/off state is recorded in ``World.lasers_on`` (not rendered yet)."""
+    """Line lasers whose light the renderer draws (see :mod:`sim.laser_sheet`).
 
-    def __init__(self, world: World, *, name: str | None = None) -> None:
-        super().__init__(name, count=len(world.lasers_on))
+    Parameters
+    ----------
+    world : World
+    config : LaserSheetConfig, optional
+        Placement and photometry; the default is the Ciclop-like pair.
+    seed : int
+        Seeds the speckle.
+    """
+
+    def __init__(self, world: World, *, config: LaserSheetConfig | None = None, seed: int = 0,
+                 name: str | None = None) -> None:
+        config = config or LaserSheetConfig()
+        super().__init__(name, count=config.count)
         self._world = world
+        if len(world.lasers_on) < config.count:
+            world.lasers_on.extend([False] * (config.count - len(world.lasers_on)))
+        self.source = LaserSheetSource(world, config, seed=seed)
+        world.light_sources.append(self.source)
+
+    @property
+    def config(self) -> LaserSheetConfig:
+        return self.source.config
 
     def _set_laser(self, index: int, on: bool) -> None:
         self._world.lasers_on[index] = on

@@ -13,6 +13,7 @@ from sim.clock import VirtualClock
 from sim.errors import SimConfigError
 from sim.ground_truth import SimGroundTruth
 from sim.laser import SimLineLaser
+from sim.laser_sheet import true_laser_planes
 from sim.objects import builtin_object
 from sim.placement import load_object_mesh, place_object
 from sim.projector import SimProjector
@@ -143,8 +144,12 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         "turntable_repeatability_deg": config.angle_error_std_deg,
     }
     log.info("simulated rig: %s", description)
+    laser = SimLineLaser(world, seed=seed)
+    world.true_laser_planes = true_laser_planes(config, laser.config)
+    calibration = config.true_calibration()
+    calibration.laser_planes = list(world.true_laser_planes)
     rig = Rig(camera=camera, projector=SimProjector(world, clock), turntable=turntable,
-              laser=SimLineLaser(world), calibration=config.true_calibration(),
+              laser=laser, calibration=calibration,
               ground_truth=SimGroundTruth(world, renderer, turntable, object_from_input, renderers=renderers),
               description=description, cameras=cameras)
     return attach_operator(rig, world, seed=seed)   # moves the simulated calibration board

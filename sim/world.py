@@ -95,6 +95,8 @@ class World:
         self.projector_version = 0
         self.lasers_on = [False, False]
         self.light_sources: list = []
+        #: The line lasers' true planes (camera frame), set by the simulated laser; ground truth only.
+        self.true_laser_planes: list = []
         self.projector_digest = b""
         #: Callables returning bytes of any further state frames depend on (e.g. a board's pose).
         self.state_extras: list = []

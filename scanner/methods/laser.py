@@ -1,0 +1,137 @@
+"""The laser-line method: a laser-off and one laser-on frame per laser at every turntable station.
+
+Each station's stripes (:mod:`scanner.laser_stripe`, on laser-on minus laser-off)
+are triangulated on the calibrated laser planes (:mod:`scanner.laser_triangulation`),
+restricted to pixels whose plane point lies in the working volume, moved into
+the turntable frame with the station's reported angle, and grouped into
+``sectors`` organised range scans (:mod:`scanner.laser_scan`), which the
+ordinary registration and fusion take unchanged. Laser scans want many
+stations (e.g. ``views = 320``, 1.125 degrees a step, as Ciclop/Horus scan).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration.errors import ScannerError
+from calibration.rig_calibration import RigCalibration
+from scanner.laser_scan import (
+    LaserScanOptions,
+    accumulate_sectors,
+    allowed_pixels,
+    station_points,
+)
+from scanner.laser_stripe import StripeOptions, find_stripe, laser_signal
+from scanner.methods.base import (
+    DeviceNeeds,
+    FrameSpec,
+    MethodScan,
+    ScanMethod,
+    ScanPlan,
+    SessionReader,
+    Station,
+)
+from scanner.working_volume import WorkingVolume
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LaserOptions:
+    """Options of the laser method.
+
+    Attributes
+    ----------
+    lasers : int
+        How many lasers (0..lasers-1) are captured (a capture option).
+    sectors : int
+        Range scans per revolution (:class:`scanner.laser_scan.LaserScanOptions`).
+    stripe_method : {"centroid", "gaussian"}
+    min_snr : float
+    secondary_fraction : float
+    max_width_px : float
+        Stripe finder settings (:class:`scanner.laser_stripe.StripeOptions`).
+    min_angle_deg : float
+        Smallest angle between a camera ray and a laser plane that is triangulated.
+    """
+
+    lasers: int = 2
+    sectors: int = 16
+    stripe_method: str = "centroid"
+    min_snr: float = 6.0
+    secondary_fraction: float = 0.5
+    max_width_px: float = 30.0
+    min_angle_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.lasers <= 8:
+            raise ValueError(f"lasers must be in 1..8, got {self.lasers}")
+
+    def scan_options(self) -> LaserScanOptions:
+        return LaserScanOptions(sectors=self.sectors, min_angle_deg=self.min_angle_deg,
+                                stripe=StripeOptions(method=self.stripe_method, min_snr=self.min_snr,
+                                                     secondary_fraction=self.secondary_fraction,
+                                                     max_width_px=self.max_width_px))
+
+
+def frame_names(lasers: int) -> list[str]:
+    """The frames of a station: ``off`` then ``laser0``, ``laser1``, ..."""
+    return ["off"] + [f"laser{i}" for i in range(lasers)]
+
+
+class LaserLineMethod(ScanMethod):
+    """Line lasers swept by the turntable (Ciclop/Horus style)."""
+
+    name = "laser"
+    Options = LaserOptions
+    capture_options = ("lasers",)
+
+    def needs(self) -> DeviceNeeds:
+        return DeviceNeeds(lasers=self.options.lasers)
+
+    def stations(self, plan: ScanPlan, *, projector_size: tuple[int, int] | None) -> list[Station]:
+        n = self.options.lasers
+        exposure = plan.exposures_s[0] if plan.exposures_s else None
+        frames = (FrameSpec("off", exposure_s=exposure),) + tuple(
+            FrameSpec(f"laser{i}", lasers=tuple(k == i for k in range(n)), exposure_s=exposure) for i in range(n))
+        return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
+
+    def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
+                    volume: WorkingVolume) -> Iterator[MethodScan]:
+        n = self.options.lasers
+        planes = list(calibration.laser_planes)
+        if len(planes) < n:
+            raise ScannerError(f"the calibration has {len(planes)} laser plane(s) but the scan used {n} laser(s); "
+                               f"calibrate them with 'scanner calibrate laser'")
+        planes = planes[:n]
+        options = self.options.scan_options()
+        camera, base = calibration.camera, calibration.camera_from_base
+        allowed = [allowed_pixels(camera, p, base, volume, margin_m=options.volume_margin_m) for p in planes]
+        stations, t_stripe, t_tri, counts = [], 0.0, 0.0, []
+        names = frame_names(n)
+        for st in reader.captured_stations():
+            frames = reader.load_frames(st.index, names)
+            if frames.shape[1:3] != camera.shape:
+                raise ScannerError(f"station {st.index}: frames are {frames.shape[2]}x{frames.shape[1]} but the "
+                                   f"calibration's camera is {camera.width}x{camera.height}")
+            t0 = time.perf_counter()
+            stripes = [find_stripe(laser_signal(frames[1 + i], frames[0]), allowed=allowed[i],
+                                   options=options.stripe) for i in range(n)]
+            t1 = time.perf_counter()
+            stations.append(station_points(camera, planes, stripes, base, st.angle_deg, volume,
+                                           min_angle_deg=options.min_angle_deg))
+            t_stripe += t1 - t0
+            t_tri += time.perf_counter() - t1
+            counts.append([s.count for s in stripes])
+        if not stations:
+            raise ScannerError("the session has no captured stations; capture (or resume) the scan first")
+        log.info("laser stripes: median %s rows per laser and station", np.median(np.array(counts), axis=0))
+        per_sector = {"stripes": t_stripe / max(options.sectors, 1), "triangulate": t_tri / max(options.sectors, 1)}
+        for k, scan in enumerate(accumulate_sectors(camera, stations, base, options=options)):
+            t0 = time.perf_counter()
+            yield MethodScan(f"sector_{k:02d}", scan, {**per_sector, "accumulate": time.perf_counter() - t0})
