@@ -16,6 +16,19 @@ It works a bit plane at a time on strips of rows that stay in the CPU cache,
 in two threads: per bit a comparison, an absolute difference and a few
 running minima and maxima, with the Gray-to-binary conversion done once at
 the end as a parallel prefix XOR.
+
+Global illumination (interreflections, room light scattered by the object)
+adds light that follows a low-frequency pattern and can flip its wide
+stripes. The sequence can instead use *XOR codes* (Gupta et al., "Structured
+light 3D scanning in the presence of global illumination", CVPR 2011): every
+bit above a base bit is projected XORed with the base bit's stripes, so all
+patterns are high-frequency and the global light is about equal under a
+pattern and its inverse; the decoder XORs the base bit back. Of the usual
+remedies this one fits this decoder best: the same frame count, the same
+pattern/inverse comparisons and sub-pixel edges (the edge of every bit is
+still an edge of its XOR pattern), one extra XOR per pixel. Micro phase
+shifting would need its own decoder, and high-frequency direct/global
+separation extra frames per view.
 """
 
 from __future__ import annotations
@@ -29,6 +42,7 @@ import cv2
 import numpy as np
 
 from calibration.errors import ScannerError
+from scanner.robust_decoding import mixed_pixel_mask
 
 
 @dataclass(frozen=True)
@@ -51,11 +65,15 @@ class GrayCodeSequence:
         Projector resolution.
     specs : list of PatternSpec
         One entry a pattern, in projection order.
+    xor_base_bit : int or None
+        XOR codes: bits above this one are projected XORed with it (see the
+        module docstring); None for the plain Gray code.
     """
 
     width: int
     height: int
     specs: list[PatternSpec]
+    xor_base_bit: int | None = None
 
     @property
     def column_bits(self) -> int:
@@ -76,7 +94,10 @@ class GrayCodeSequence:
         n = self.width if s.axis == "col" else self.height
         idx = np.arange(n)
         code = idx ^ (idx >> 1)
-        line = ((code >> s.bit) & 1).astype(bool) ^ s.inverted
+        bit = (code >> s.bit) & 1
+        if self.xor_base_bit is not None and s.bit > self.xor_base_bit:
+            bit ^= (code >> self.xor_base_bit) & 1
+        line = bit.astype(bool) ^ s.inverted
         line = np.where(line, 255, 0).astype(np.uint8)
         if s.axis == "col":
             return np.broadcast_to(line[None, :], (self.height, self.width)).copy()
@@ -91,7 +112,8 @@ def bits_for(n: int) -> int:
     return max(1, math.ceil(math.log2(n)))
 
 
-def gray_code_sequence(width: int, height: int, *, rows: bool = True) -> GrayCodeSequence:
+def gray_code_sequence(width: int, height: int, *, rows: bool = True,
+                       xor_base_bit: int | None = None) -> GrayCodeSequence:
     """The Gray-code sequence for a ``width`` x ``height`` projector.
 
     Parameters
@@ -101,16 +123,22 @@ def gray_code_sequence(width: int, height: int, *, rows: bool = True) -> GrayCod
     rows : bool
         Also code the projector rows (needed to triangulate with lens
         distortion and for least-squares intersection).
+    xor_base_bit : int or None
+        Project XOR codes with this base bit (bit ``b``'s stripes are
+        ``2 ** (b + 1)`` pixels wide; choose the base's at least a few camera
+        pixels wide); None for the plain Gray code.
     """
     if width < 2 or height < 2:
         raise ValueError(f"projector resolution must be at least 2x2, got {width}x{height}")
+    if xor_base_bit is not None and not 0 <= xor_base_bit < min(bits_for(width), bits_for(height)) - 1:
+        raise ValueError(f"xor_base_bit must be a bit below the most significant one, got {xor_base_bit}")
     specs = [PatternSpec("white", None, -1, False), PatternSpec("black", None, -1, False)]
     axes = [("col", width)] + ([("row", height)] if rows else [])
     for axis, n in axes:
         for bit in reversed(range(bits_for(n))):
             specs.append(PatternSpec(f"{axis}_bit{bit}", axis, bit, False))
             specs.append(PatternSpec(f"{axis}_bit{bit}_inv", axis, bit, True))
-    return GrayCodeSequence(width, height, specs)
+    return GrayCodeSequence(width, height, specs, xor_base_bit)
 
 
 @dataclass(eq=False)
@@ -169,11 +197,22 @@ class GrayDecodeOptions:
         two weak bits is invalid (one is allowed, next to a stripe boundary).
     min_bit_contrast_fraction : float
         ... or below this fraction of the pixel's modulation.
+    saturation_level : float or None
+        Pixels whose white frame reaches this are invalid (clipped readings
+        misplace stripe edges; a specular highlight's blur spills light that
+        does not belong to the pixel). None keeps them. Not applied to float32
+        frames (merged exposures carry their own saturation mask).
+    min_neighbour_modulation_fraction : float or None
+        Pixels whose modulation is below this fraction of the largest in their
+        3x3 neighbourhood are invalid: mixed pixels on shadow and depth edges
+        (:func:`scanner.robust_decoding.mixed_pixel_mask`). None keeps them.
     """
 
     min_modulation: float = 12.0
     min_bit_contrast: float = 3.0
     min_bit_contrast_fraction: float = 0.08
+    saturation_level: float | None = None
+    min_neighbour_modulation_fraction: float | None = None
 
 
 def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSequence, *,
@@ -184,7 +223,8 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
     ----------
     frames : (N, H, W) array or list of (H, W) arrays
         Grey uint8 or uint16 camera images, one per pattern of ``sequence``, in
-        its order.
+        its order; or float32 images in grey levels of 8-bit images (e.g. merged
+        exposures, :func:`scanner.robust_decoding.merge_exposures`).
     sequence : GrayCodeSequence
     options : GrayDecodeOptions
 
@@ -201,14 +241,14 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         raise ScannerError(f"Gray-code decoding needs {len(sequence)} frames for this projector, "
                            f"got {len(frames)}; capture the whole sequence")
     first = np.asarray(frames[0])
-    if first.ndim != 2 or first.dtype not in (np.uint8, np.uint16):
-        raise ScannerError(f"Gray-code frames must be grey uint8 or uint16 images, got {first.dtype} "
+    if first.ndim != 2 or first.dtype not in (np.uint8, np.uint16, np.float32):
+        raise ScannerError(f"Gray-code frames must be grey uint8, uint16 or float32 images, got {first.dtype} "
                            f"of shape {first.shape}; convert colour frames to grey first")
     shape, dtype = first.shape, first.dtype
     for f in frames:
         if f.shape != shape or f.dtype != dtype:
             raise ScannerError("Gray-code frames differ in size or type; all must come from one camera")
-    scale = 1.0 if dtype == np.uint8 else 257.0
+    scale = 257.0 if dtype == np.uint16 else 1.0
     by_name = {s.name: i for i, s in enumerate(sequence.specs)}
     axes = []
     for axis, n in (("col", sequence.width), ("row", sequence.height)):
@@ -225,7 +265,8 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
 
     def strip(r0: int) -> None:
         rows = slice(r0, min(r0 + _STRIP_ROWS, h))
-        _decode_rows([f[rows] for f in frames], white, black, axes, options, scale, res, rows)
+        _decode_rows([f[rows] for f in frames], white, black, axes, options, scale, res, rows,
+                     sequence.xor_base_bit)
 
     starts = range(0, h, _STRIP_ROWS)
     if len(starts) > 1 and _WORKERS > 1:
@@ -234,6 +275,11 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
     else:
         for r0 in starts:
             strip(r0)
+    if options.min_neighbour_modulation_fraction is not None:
+        mixed = ~mixed_pixel_mask(frames[white], frames[black], fraction=options.min_neighbour_modulation_fraction)
+        for coord, valid in ((res.column, res.column_valid), (res.row, res.row_valid)):
+            valid[mixed] = False
+            coord[mixed] = -1
     return res
 
 
@@ -247,13 +293,15 @@ _OFF_TOLERANCE = 0.85
 
 
 def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, options: GrayDecodeOptions,
-                 scale: float, res: GrayCodeDecoding, rows: slice) -> None:
+                 scale: float, res: GrayCodeDecoding, rows: slice, xor_base_bit: int | None = None) -> None:
     """Decode one strip of rows into ``res`` (see :func:`decode_gray_code`)."""
     white, black = frames[white_i], frames[black_i]
     dtype = white.dtype
     shape = white.shape
     modulation = cv2.subtract(white, black)  # saturating
     lit = cv2.compare(modulation, options.min_modulation * scale, cv2.CMP_GE)  # 0/255 masks below
+    if options.saturation_level is not None and dtype.kind == "u":
+        cv2.min(lit, cv2.compare(white, options.saturation_level * scale, cv2.CMP_LT), dst=lit)
     # Per-pixel bit threshold: max(absolute, fraction of modulation).
     thr = np.maximum(cv2.multiply(modulation, options.min_bit_contrast_fraction),
                      dtype.type(math.ceil(options.min_bit_contrast * scale)))
@@ -264,7 +312,7 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
     off_max = cv2.add(black, cv2.multiply(modulation, _OFF_TOLERANCE))
     res.lit[rows] = lit > 0
     res.modulation[rows] = modulation
-    top = np.iinfo(dtype).max
+    top = np.iinfo(dtype).max if dtype.kind == "u" else np.finfo(dtype).max
     for axis, n, pairs in axes:
         if not pairs:
             continue
@@ -287,6 +335,10 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
         gray = code_bytes[0].astype(np.uint16 if nbits <= 16 else np.uint32)
         for i, b in enumerate(code_bytes[1:], start=1):
             gray |= b.astype(gray.dtype) << (8 * i)
+        if xor_base_bit is not None:
+            # XOR codes: bits above the base were projected XORed with it.
+            above = ((1 << nbits) - 1) & ~((1 << (xor_base_bit + 1)) - 1)
+            gray ^= ((gray >> xor_base_bit) & 1) * gray.dtype.type(above)
         # Gray to binary: b = g ^ (g >> 1) ^ (g >> 2) ^ ..., as a parallel prefix.
         shift = 1
         while shift < nbits:
