@@ -9,7 +9,9 @@ Stages (each reads only what the previous ones left in the session folder):
 
 ``from_stage`` reruns from any stage, reusing the earlier stages' files; a
 record of the run (options, timings, counts) goes to ``reconstruction.json``.
-The stage functions are those of :mod:`scanner.reconstruct`.
+The stage functions are those of :mod:`scanner.reconstruct`. Another
+calibration (say, a later, better one) can be used instead of the session's;
+``work_dir`` then keeps its stages apart from the session's own.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
+from calibration.rig_calibration import RigCalibration
 from scanner import __version__
 from scanner.ply import write_ply
 from scanner.range_scan import RangeScan
@@ -59,14 +62,14 @@ def default_options(session: Session, *, voxel_m: float | None = None, register_
     return options
 
 
-def _build_scans(session: Session, method_options: Mapping[str, str] | None, progress: bool,
-                 per_view: dict[str, list[float]]):
+def _build_scans(session: Session, calibration: RigCalibration, work: Path,
+                 method_options: Mapping[str, str] | None, progress: bool, per_view: dict[str, list[float]]):
     m = session.manifest
     method = session_method(session, dict(method_options or {}))
     volume = WorkingVolume(radius_m=m.working_radius_m, height_m=m.working_height_m)
     scans, labels, first = [], [], None
-    folder = session.path / "scans"
-    stream = method.range_scans(session, session.calibration, volume=volume)
+    folder = work / "scans"
+    stream = method.range_scans(session, calibration, volume=volume)
     for ms in tqdm(stream, desc="range scans", unit="scan", disable=not progress, leave=False):
         t = time.perf_counter()
         ms.scan.save(folder / f"{ms.label}.npz")
@@ -86,19 +89,19 @@ def _build_scans(session: Session, method_options: Mapping[str, str] | None, pro
     return scans, first, method
 
 
-def _load_scans(session: Session) -> list[RangeScan]:
-    index = session.path / "scans" / "index.json"
+def _load_scans(work: Path) -> list[RangeScan]:
+    index = work / "scans" / "index.json"
     if not index.exists():
-        raise ScannerError(f"{session.path} has no range scans yet; run 'scanner reconstruct {session.path}' "
-                           f"from the first stage (--from-stage scans)")
+        raise ScannerError(f"{work} has no range scans yet; reconstruct from the first stage "
+                           f"(--from-stage scans)")
     labels = json.loads(index.read_text())["scans"]
-    return [RangeScan.load(session.path / "scans" / f"{label}.npz") for label in labels]
+    return [RangeScan.load(work / "scans" / f"{label}.npz") for label in labels]
 
 
-def _load_poses(session: Session, scans: list[RangeScan]) -> list[RangeScan]:
-    path = session.path / "poses.json"
+def _load_poses(work: Path, scans: list[RangeScan]) -> list[RangeScan]:
+    path = work / "poses.json"
     if not path.exists():
-        raise ScannerError(f"{session.path} has no poses.json; rerun from the poses stage (--from-stage poses)")
+        raise ScannerError(f"{work} has no poses.json; rerun from the poses stage (--from-stage poses)")
     poses = json.loads(path.read_text())["poses"]
     if len(poses) != len(scans):
         raise ScannerError(f"poses.json has {len(poses)} poses for {len(scans)} scans; rerun from the poses stage")
@@ -107,10 +110,19 @@ def _load_poses(session: Session, scans: list[RangeScan]) -> list[RangeScan]:
 
 def reconstruct_session(session: Session | str | Path, *, options: ReconstructOptions | None = None,
                         method_options: Mapping[str, str] | None = None, from_stage: str = "scans",
-                        mesh_path: Path | None = None, progress: bool = True) -> Reconstruction:
-    """Run the stages from ``from_stage`` on; writes ``mesh.ply`` (or ``mesh_path``)."""
+                        mesh_path: Path | None = None, progress: bool = True,
+                        calibration: RigCalibration | None = None, work_dir: Path | None = None
+                        ) -> Reconstruction:
+    """Run the stages from ``from_stage`` on; writes ``mesh.ply`` (or ``mesh_path``).
+
+    ``calibration`` replaces the session's; ``work_dir`` (default: the session
+    folder) receives ``scans/``, ``poses.json``, ``mesh.ply`` and ``reconstruction.json``.
+    """
     if not isinstance(session, Session):
         session = Session(session)
+    work = Path(work_dir) if work_dir is not None else session.path
+    work.mkdir(parents=True, exist_ok=True)
+    calibration = calibration if calibration is not None else session.calibration
     if from_stage not in STAGES:
         raise ScannerError(f"unknown stage {from_stage!r}; stages: {', '.join(STAGES)}")
     options = options or default_options(session)
@@ -119,31 +131,32 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     first, method_name = None, session.manifest.method
     t = time.perf_counter()
     if from_stage == "scans":
-        scans, first, method = _build_scans(session, method_options, progress, per_view)
+        scans, first, method = _build_scans(session, calibration, work, method_options, progress, per_view)
         method_name = method.name
     else:
         if method_options:
             raise ScannerError("--method-option changes the range scans: rerun from the scans stage")
-        scans = _load_scans(session)
+        scans = _load_scans(work)
     timings["scans"] = time.perf_counter() - t
     t = time.perf_counter()
     reg = None
     if from_stage == "mesh":
-        scans = _load_poses(session, scans)
+        scans = _load_poses(work, scans)
     else:
-        reg = register(session.path, scans, options)
+        reg = register(work, scans, options)
         if reg is not None:
             scans = reg.apply(scans)
     timings["registration"] = time.perf_counter() - t
     t = time.perf_counter()
     mesh = fuse(scans, options, progress=progress, timings=per_view)
     timings["fusion_meshing"] = time.perf_counter() - t
-    out = mesh_path or session.path / "mesh.ply"
+    out = mesh_path or work / "mesh.ply"
     write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
               comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
-    write_text_atomic(session.path / "reconstruction.json", json.dumps(record, indent=1, default=str))
+    record["calibration"] = "session" if calibration is session.calibration else calibration.source
+    write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
                           timings, per_view)

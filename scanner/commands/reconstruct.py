@@ -24,7 +24,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--no-registration", action="store_true", help="trust the turntable's reported angles")
     p.add_argument("--from-stage", choices=("scans", "poses", "mesh"), default="scans",
                    help="first stage to run; earlier ones are read from the session (default scans)")
-    p.add_argument("--out", type=Path, default=None, help="mesh file (default SESSION/mesh.ply)")
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="use this rig calibration (JSON, or OpenCV YAML/XML) instead of the session's")
+    p.add_argument("--workdir", type=Path, default=None,
+                   help="write scans/, poses.json and mesh.ply here instead of into the session "
+                        "(keeps a reprocessing apart from the session's own)")
+    p.add_argument("--out", type=Path, default=None, help="mesh file (default WORKDIR/mesh.ply)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -34,13 +39,22 @@ def run(args: argparse.Namespace) -> int:
     from scanner.session_reconstruct import default_options, reconstruct_session
 
     session = Session(args.session)
+    calibration = None
+    if args.calibration is not None:
+        if args.calibration.suffix.lower() in (".yaml", ".yml", ".xml"):
+            from calibration.opencv_storage import read_opencv
+            calibration = read_opencv(args.calibration)
+        else:
+            from calibration.rig_calibration import RigCalibration
+            calibration = RigCalibration.load(args.calibration)
     options = default_options(session, register_views=not args.no_registration)
     if args.voxel_mm is not None:
         options = replace(options, voxel_m=args.voxel_mm / 1000.0)
     result = reconstruct_session(session, options=options,
                                  method_options=name_values(args.method_option, option="--method-option"),
-                                 from_stage=args.from_stage, mesh_path=args.out, progress=not args.no_progress)
-    out = args.out or args.session / "mesh.ply"
+                                 from_stage=args.from_stage, mesh_path=args.out, progress=not args.no_progress,
+                                 calibration=calibration, work_dir=args.workdir)
+    out = args.out or (args.workdir or args.session) / "mesh.ply"
     print(f"mesh: {out}  ({len(result.triangles)} triangles, watertight: {result.mesh_stats.watertight}); "
           f"{len(result.scans)} range scans, {sum(s.count for s in result.scans)} points")
     return 0
