@@ -3,8 +3,21 @@
 The simulated camera, projector and turntable are opened by name through
 :mod:`drivers.registry` and driven through the device interfaces exactly as
 real ones would be; reconstruction reads only the frames on disk and the rig's
-calibration. The simulator's ground truth is used after reconstruction, for
-``object_placed.ply`` and the accuracy figures of ``report.json`` only.
+calibration. That calibration is *estimated*: before scanning, a simulated
+calibration session (:mod:`scanner.calibration_session`, frames under
+``out/calibration/``, reused when finished) calibrates camera, projector,
+projector response and turntable axis from images of a board that the rig's
+operator moves. Cameras narrower than :data:`MIN_CALIBRATION_WIDTH` are
+calibrated at that width (a second simulated rig of the same design) and the
+camera model is scaled, as one would calibrate a real camera at full resolution
+and scale for a binned mode.
+
+The simulator's ground truth is used after reconstruction, for
+``object_placed.ply`` and the report only: the same frames are reconstructed
+again with the true calibration (in ``out/true_calibration/``), both
+accuracies are reported, and ``report.json["calibration"]`` compares every
+estimated parameter with the truth. ``true_calibration=True`` skips the
+session and scans with the true calibration (to compare or debug).
 """
 
 from __future__ import annotations
@@ -24,6 +37,8 @@ from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from drivers.registry import open_rig
 from scanner import __version__, previews
+from scanner.calibration_compare import compare_calibrations
+from scanner.calibration_session import run_calibration_session
 from scanner.capture import capture_view, completed_view, timestamp
 from scanner.evaluation import evaluate_mesh
 from scanner.graycode import gray_code_sequence
@@ -58,6 +73,8 @@ class DemoOptions:
         Settings of the simulated rig to change (e.g. ``{"backlash_deg": 0.5}``).
     register : bool
         Refine the view poses by ICP (False: trust the turntable's angles).
+    true_calibration : bool
+        Skip the calibration session and scan with the simulator's true calibration.
     """
 
     out_dir: Path
@@ -70,6 +87,11 @@ class DemoOptions:
     progress: bool = True
     rig_options: dict = field(default_factory=dict)
     register: bool = True
+    true_calibration: bool = False
+
+
+#: Narrowest camera the calibration session is run at (board corners need ~20 px squares).
+MIN_CALIBRATION_WIDTH = 480
 
 
 def _default_voxel_m(camera_width: int) -> float:
@@ -78,25 +100,25 @@ def _default_voxel_m(camera_width: int) -> float:
 
 
 def run_demo(options: DemoOptions) -> dict:
-    """Capture, reconstruct and evaluate; returns the report (also written to ``report.json``)."""
+    """Calibrate, capture, reconstruct and evaluate; returns the report (also written to ``report.json``)."""
     out = Path(options.out_dir)
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     plan = TurntablePlan(views=options.views)
-    rig = open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                   camera_width=options.camera_width, **options.rig_options)
+    rig = _open(options, options.camera_width)
     if rig.projector is None or rig.turntable is None or rig.calibration is None:
         raise ScannerError("the demo needs a rig with a projector, a turntable and a calibration")
-    calibration = rig.calibration
     volume = WorkingVolume(radius_m=rig.description.get("working_radius_m", WorkingVolume.radius_m),
                            height_m=rig.description.get("working_height_m", WorkingVolume.height_m))
     out.mkdir(parents=True, exist_ok=True)
     _check_session(out, options)
-    calibration.save(out / "calibration.json")
 
     records, true_angles = [], []
     t = time.perf_counter()
     with rig:
+        calibration = rig.calibration if options.true_calibration else _calibrate(out, options, rig, timings)
+        calibration.save(out / "calibration.json")
+        t = time.perf_counter()
         sequence = gray_code_sequence(*rig.projector.resolution)
         rig.turntable.set_motor(True)
         rig.turntable.home()
@@ -136,6 +158,19 @@ def run_demo(options: DemoOptions) -> dict:
     t = time.perf_counter()
     _write_previews(out, result)
     timings["previews"] = time.perf_counter() - t
+    comparison = None
+    if not options.true_calibration:
+        # Ground truth, for the report only: the same frames reconstructed with the true calibration.
+        t = time.perf_counter()
+        twin = out / "true_calibration"
+        twin.mkdir(exist_ok=True)
+        if not (twin / "frames").exists():
+            (twin / "frames").symlink_to(Path("..") / "frames", target_is_directory=True)
+        res_true = reconstruct(twin, records, sequence, true_calibration, volume, options=recon_options,
+                               progress=options.progress)
+        acc_true = evaluate_mesh(res_true.vertices, res_true.triangles, vertices, triangles)
+        timings["reconstruct_true_calibration"] = time.perf_counter() - t
+        comparison = _calibration_report(calibration, true_calibration, accuracy, acc_true)
     timings["total"] = time.perf_counter() - t_start
 
     report = {
@@ -154,8 +189,46 @@ def run_demo(options: DemoOptions) -> dict:
         "mesh": result.mesh_stats.to_dict(),
         "accuracy": accuracy.to_dict(),
     }
+    if comparison is not None:
+        report["accuracy_true_calibration"] = comparison.pop("accuracy_true_calibration")
+        report["calibration"] = comparison
     write_text_atomic(out / "report.json", json.dumps(report, indent=2, default=_json_default))
     return report
+
+
+def _open(options: DemoOptions, camera_width: int | None):
+    return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
+                    camera_width=camera_width, **options.rig_options)
+
+
+def _calibrate(out: Path, options: DemoOptions, rig, timings: dict):
+    """The rig's calibration estimated by a calibration session (at least MIN_CALIBRATION_WIDTH wide)."""
+    t = time.perf_counter()
+    width = rig.camera.resolution[0]
+    folder = out / "calibration"
+    if width >= MIN_CALIBRATION_WIDTH:
+        calibration = run_calibration_session(folder, rig)
+    else:
+        cal_rig = _open(options, MIN_CALIBRATION_WIDTH)
+        with cal_rig:
+            calibration = run_calibration_session(folder, cal_rig)
+        calibration.camera = calibration.camera.scaled(width / calibration.camera.width)
+        if calibration.camera.shape != rig.camera.resolution[::-1]:
+            raise ScannerError(f"a {width}-pixel camera is not a scaled {MIN_CALIBRATION_WIDTH}-pixel one; "
+                               f"run the demo with --camera-width {MIN_CALIBRATION_WIDTH} or more")
+    timings["calibration"] = time.perf_counter() - t
+    return calibration
+
+
+def _calibration_report(calibration, true_calibration, accuracy, acc_true) -> dict:
+    """Estimated vs true calibration, and the scan's accuracy with each."""
+    out = compare_calibrations(calibration, true_calibration)
+    out["quality"] = calibration.quality
+    est, true = accuracy.to_dict(), acc_true.to_dict()
+    out["accuracy_true_calibration"] = true
+    a, b = est.get("accuracy_median_m"), true.get("accuracy_median_m")
+    out["accuracy_median_ratio"] = None if not a or not b else float(a / b)
+    return out
 
 
 def _check_session(out: Path, options: DemoOptions) -> None:

@@ -12,7 +12,7 @@ import importlib
 NAME = "calibrate"
 
 #: Calibration parts, in the order ``scanner calibrate --help`` lists them.
-PARTS = []
+PARTS = ["camera", "stereo", "laser", "projector", "turntable"]
 
 
 def _modules() -> dict:

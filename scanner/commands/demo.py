@@ -30,6 +30,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="change a setting of the simulated rig, e.g. backlash_deg=0.5 (repeatable)")
     demo.add_argument("--no-registration", action="store_true",
                       help="trust the turntable's reported angles (skip ICP refinement)")
+    demo.add_argument("--true-calibration", action="store_true",
+                      help="skip the simulated calibration session and scan with the true calibration "
+                           "(by default the rig is calibrated from board images first, in OUT/calibration)")
     return demo
 
 
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
                                   seed=args.seed, camera_width=args.camera_width,
                                   voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
                                   rig_options=name_values(args.rig_option, option="--rig-option"),
-                                  register=not args.no_registration))
+                                  register=not args.no_registration, true_calibration=args.true_calibration))
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']})")
@@ -55,5 +58,10 @@ def run(args: argparse.Namespace) -> int:
               f"({acc['relative_to_diagonal']['accuracy_median'] * 100:.3f}% of the diagonal), "
               f"completeness {acc['completeness'] * 100:.1f}% within {acc['threshold_m'] * 1000:.2f} mm, "
               f"F-score {acc['f_score']:.3f}")
+    true = report.get("accuracy_true_calibration")
+    if true and true.get("accuracy_median_m") is not None and acc["accuracy_median_m"] is not None:
+        print(f"calibration: estimated (scan above); with the true calibration the median would be "
+              f"{true['accuracy_median_m'] * 1000:.3f} mm (ratio "
+              f"{acc['accuracy_median_m'] / true['accuracy_median_m']:.3f})")
     print(f"report: {args.out / 'report.json'}  total {report['timings_s']['total']:.1f} s")
     return 0
