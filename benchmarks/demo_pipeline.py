@@ -2,9 +2,10 @@
 
 Runs ``scanner demo`` (built-in object, default views) in a temporary folder
 and prints one JSON object last: the median time per view of each stage
-(render = the simulated camera's captures, decode, subpixel, triangulate,
+(capture = the simulated camera's frames per view, decode, subpixel, triangulate,
 register, integrate), and the ratio of the processing time per view to the
-time a 60 Hz projector needs to show that view's patterns (one pattern a frame).
+time a 60 Hz projector needs to show that view's patterns (one pattern a frame). The demo
+now calibrates first; its accuracy with the estimated and with the true calibration are both given.
 
     python benchmarks/demo_pipeline.py [--views N] [--camera-width W] [--keep DIR]
 """
@@ -14,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -40,28 +40,25 @@ def main() -> int:
         log(f"running the demo: {args.views} views at {args.camera_width} px into {out}")
         report = run_demo(DemoOptions(out_dir=out, views=args.views, seed=args.seed,
                                       camera_width=args.camera_width, progress=False))
-        views = [json.loads(p.read_text()) for p in sorted((out / "frames").glob("view_*/view.json"))]
-    n_patterns = len(views[0]["frames"])
-    per_view = {k: v["median"] for k, v in report["per_view_s"].items()}
-    render = statistics.median(v["timings_s"]["camera"] for v in views)
-    write = statistics.median(v["timings_s"]["write_wait"] for v in views)
-    register = report["timings_s"]["registration"] / report["views"]
+    gray = report["methods"]["gray"]
+    n_patterns = gray["frames_per_view"]
+    per_view = {k: v["median"] for k, v in gray["per_view_s"].items()}
+    views = gray["views"]
     stages = {
-        "render": render,
-        "write_frames_wait": write,
-        "load_frames": per_view.get("load_frames"),
-        "decode": per_view["decode"],
-        "subpixel": per_view["subpixel"],
-        "triangulate": per_view["triangulate"],
-        "register": register,
-        "integrate": per_view["integrate"],
+        "capture": gray["timings_s"]["capture"] / views,
+        "decode": per_view.get("decode"),
+        "subpixel": per_view.get("subpixel"),
+        "triangulate": per_view.get("triangulate"),
+        "register": gray["timings_s"].get("reconstruct_registration", 0.0) / views,
+        "integrate": per_view.get("integrate"),
     }
-    processing = sum(stages[k] for k in ("decode", "subpixel", "triangulate", "register", "integrate"))
+    processing = sum(stages[k] or 0.0 for k in ("decode", "subpixel", "triangulate", "register", "integrate"))
     projection_s = n_patterns / PROJECTOR_HZ
     acc = report["accuracy"]
+    true = report.get("accuracy_true_calibration", {})
     result = {
         "camera": f"{args.camera_width}x{args.camera_width * 4 // 5}",
-        "views": report["views"],
+        "views": views,
         "patterns_per_view": n_patterns,
         "stage_s_per_view_median": stages,
         "processing_s_per_view": processing,
@@ -70,6 +67,7 @@ def main() -> int:
         "total_s": report["timings_s"]["total"],
         "timings_s": report["timings_s"],
         "median_error_rel_diagonal": acc["relative_to_diagonal"]["accuracy_median"],
+        "median_error_rel_diagonal_true_calibration": (true.get("relative_to_diagonal") or {}).get("accuracy_median"),
         "completeness": acc["completeness"],
         "f_score": acc["f_score"],
     }

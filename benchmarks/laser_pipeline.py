@@ -4,8 +4,8 @@
    1280x1024 (built-in vase, laser 0); the time of ``laser_signal`` +
    ``find_stripe`` (with the working-volume mask) per frame, for both sub-pixel
    methods, plus the ray-plane triangulation of the stripe, median of ``--runs``.
-2. Scan: :func:`scanner.laser_demo.run_laser_demo` with ``--views`` stations at
-   ``--camera-width`` (the true laser planes as calibration), scored against the
+2. Scan: :func:`scanner.demo.run_demo` with the laser method, ``--views`` stations at
+   ``--camera-width`` (the true calibration, laser planes included), scored against the
    ground truth: the mesh's median error relative to the bounding-box diagonal
    (target <= 0.1 %), and the range-scan points' median distance to the truth.
 
@@ -71,22 +71,19 @@ def stripe_benchmark(runs: int) -> dict:
 
 
 def scan_benchmark(views: int, camera_width: int, keep: Path | None) -> dict:
-    from drivers.registry import open_rig
+    from scanner.demo import DemoOptions, run_demo
     from scanner.evaluation import distances_to_mesh
-    from scanner.laser_demo import LaserDemoOptions, run_laser_demo
     from scanner.ply import read_ply
     from scanner.range_scan import RangeScan
-    from sim.laser_sheet import true_laser_planes
 
-    rig = open_rig("sim", camera_width=camera_width)
-    cal = rig.calibration
-    if not cal.laser_planes:
-        cal.laser_planes = true_laser_planes(rig.laser.source.world.config, rig.laser.config)
     with tempfile.TemporaryDirectory() as tmp:
-        out = keep or Path(tmp) / "laser"
-        log(f"laser scan: {views} stations at {camera_width} px into {out}")
+        top = keep or Path(tmp) / "laser"
+        log(f"laser scan: {views} stations at {camera_width} px into {top}")
         t0 = time.perf_counter()
-        report = run_laser_demo(LaserDemoOptions(out_dir=out, views=views, camera_width=camera_width), calibration=cal)
+        demo = run_demo(DemoOptions(out_dir=top, methods=("laser",), views=views, camera_width=camera_width,
+                                    true_calibration=True, progress=False))
+        report = demo["methods"]["laser"]
+        out = top / "scan_laser"
         wall = time.perf_counter() - t0
         truth = read_ply(out / "ground_truth" / "object_placed.ply")
         labels = json.loads((out / "scans" / "index.json").read_text())["scans"]

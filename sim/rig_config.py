@@ -213,6 +213,7 @@ class SimRigConfig:
         return RigCalibration(camera=self.camera_model(), projector=self.projector_model(),
                               camera_from_projector=self.camera_from_projector(),
                               camera_from_base=self.camera_from_base(), source="simulated-truth",
+                              projector_gamma=float(self.projector_gamma),
                               stereo=self.stereo_pair() if self.stereo else None)
 
     # Photometry.

@@ -30,9 +30,16 @@ def test_demo_writes_a_metric_watertight_mesh(demo_run):
     # A 320-pixel camera is coarse, but the surface must still be close to the truth.
     assert acc["relative_to_diagonal"]["accuracy_median"] < 0.003
     assert acc["completeness"] > 0.6 and acc["f_score"] > 0.6
-    for name in ("columns", "valid", "depth", "mesh"):
-        assert (out / "previews" / f"{name}.png").stat().st_size > 0
-    assert report["points"]["total"] > 0 and set(report["timings_s"]) >= {"capture", "scans", "registration"}
+    for name in ("valid", "depth", "mesh"):
+        assert (out / "scan_gray" / "previews" / f"{name}.png").stat().st_size > 0
+    assert report["points"]["total"] > 0 and set(report["timings_s"]) >= {"calibration", "gray_capture",
+                                                                          "gray_reconstruct"}
+    # The scan used the estimated calibration; the true one only reconstructs the same frames again.
+    assert report["calibration_source"] == "estimated"
+    assert report["calibration"]["accuracy_median_ratio"] < 1.5
+    assert (out / "scan_gray" / "true_calibration" / "mesh.ply").exists()
+    # The session is an ordinary one: 'scanner reconstruct' reprocesses it offline.
+    assert json.loads((out / "scan_gray" / "session.json").read_text())["method"] == "gray"
 
 
 def test_object_placed_is_the_input_moved_rigidly(demo_run):
@@ -50,7 +57,8 @@ def test_object_placed_is_the_input_moved_rigidly(demo_run):
 
 def test_rerun_resumes_without_recapturing(demo_run):
     out, options, report = demo_run
-    frames = sorted((out / "frames").rglob("*.png"))
+    frames = sorted((out / "scan_gray" / "frames").rglob("*.png")) + sorted((out / "calibration").rglob("*.png"))
+    assert len(frames) > 8 * 42
     stamps = {p: p.stat().st_mtime_ns for p in frames}
     again = run_demo(options)
     assert {p: p.stat().st_mtime_ns for p in frames} == stamps
@@ -65,13 +73,28 @@ def test_resume_with_other_settings_is_refused(demo_run):
         run_demo(replace(options, views=9))
 
 
-def test_incomplete_view_is_captured_again(tmp_path):
-    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False)
+def test_incomplete_station_is_captured_again(tmp_path):
+    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False, true_calibration=True)
     run_demo(options)
-    view = tmp_path / "frames" / "view_001"
-    (view / "view.json").unlink()            # as if the process died before the view was complete
-    first = sorted(view.glob("*.png"))[0]
+    station = tmp_path / "scan_gray" / "frames" / "station_001"
+    (station / "station.json").unlink()          # as if the process died before the station was complete
+    first = sorted(station.glob("*.png"))[0]
     first.write_bytes(b"half a file")
     report = run_demo(options)
-    assert json.loads((view / "view.json").read_text())["index"] == 1
-    assert report["points"]["per_view"][1] > 0
+    assert json.loads((station / "station.json").read_text())["index"] == 1
+    assert report["points"]["per_scan"][1] > 0
+
+
+def test_methods_compared_on_the_same_rig(tmp_path):
+    report = run_demo(DemoOptions(out_dir=tmp_path, views=4, camera_width=200, progress=False,
+                                  methods=("gray", "phase"), true_calibration=True))
+    rows = {row["method"]: row for row in report["comparison"]}
+    assert set(rows) == {"gray", "phase"} and rows["gray"]["frames_per_view"] == 42
+    for row in rows.values():
+        assert row["median_pct_diagonal"] < 1.0 and row["completeness"] > 0.3
+    assert report["method"] == "gray" and (tmp_path / "scan_phase" / "mesh.ply").exists()
+
+
+def test_unknown_method_is_refused(tmp_path):
+    with pytest.raises(ScannerError, match="unknown method"):
+        run_demo(DemoOptions(out_dir=tmp_path, methods=("moire",), progress=False))

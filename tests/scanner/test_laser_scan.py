@@ -73,19 +73,15 @@ def test_sectors_and_method_stations():
 
 @pytest.mark.slow
 def test_simulated_laser_scan_matches_the_truth(tmp_path):
-    from drivers.registry import open_rig
+    from scanner.demo import DemoOptions, run_demo
     from scanner.evaluation import distances_to_mesh
-    from scanner.laser_demo import LaserDemoOptions, run_laser_demo
     from scanner.ply import read_ply
     from scanner.range_scan import RangeScan
-    from sim.laser_sheet import true_laser_planes
 
-    rig = open_rig("sim", camera_width=320)
-    calibration = rig.calibration
-    if not calibration.laser_planes:      # until the simulator's calibration carries them
-        calibration.laser_planes = true_laser_planes(rig.laser.source.world.config, rig.laser.config)
-    report = run_laser_demo(LaserDemoOptions(out_dir=tmp_path, views=36, camera_width=320, sectors=12),
-                            calibration=calibration)
+    report = run_demo(DemoOptions(out_dir=tmp_path, methods=("laser",), views=36, camera_width=320,
+                                  method_options={"sectors": 12}, register=False, true_calibration=True,
+                                  progress=False))
+    tmp_path = tmp_path / "scan_laser"
     truth = read_ply(tmp_path / "ground_truth" / "object_placed.ply")
     labels = json.loads((tmp_path / "scans" / "index.json").read_text())["scans"]
     assert len(labels) == 12

@@ -5,9 +5,9 @@ import pytest
 
 from calibration.errors import ScannerError
 from drivers.registry import open_rig
+from scanner.demo import DemoOptions, run_demo
 from scanner.methods import ScanPlan, StationFrames, get_method, method_names
 from scanner.methods.phase import PhaseOptions, PhaseShiftMethod
-from scanner.phase_demo import PhaseDemoOptions, run_phase_demo
 from scanner.phase_shift import phase_shift_sequence
 from scanner.working_volume import WorkingVolume
 
@@ -82,10 +82,10 @@ def test_range_scan_matches_the_true_surface(exposures_s):
 
 @pytest.mark.slow
 def test_phase_demo_end_to_end(tmp_path):
-    report = run_phase_demo(PhaseDemoOptions(out_dir=tmp_path, views=4, camera_width=160, seed=1,
-                                             method_options={"period_px": 16}))
-    assert report["method"] == "phase" and report["method_options"]["period_px"] == 16
-    assert all(n > 0 for n in report["points"]["per_view"])
+    report = run_demo(DemoOptions(out_dir=tmp_path, methods=("phase",), views=4, camera_width=160, seed=1,
+                                  method_options={"period_px": 16}, true_calibration=True, progress=False))
+    assert report["method"] == "phase" and report["methods"]["phase"]["method_options"]["period_px"] == 16
+    assert all(n > 0 for n in report["points"]["per_scan"])
     assert (tmp_path / "mesh.ply").stat().st_size > 0
     # A 160-pixel camera and four views are coarse; the surface found must still lie on the object.
     assert report["accuracy"]["relative_to_diagonal"]["accuracy_median"] < 0.01
