@@ -1,14 +1,13 @@
-"""Offline reconstruction of a captured turntable session, stage by stage through files.
+"""The method-independent reconstruction stages: pose refinement and fusion into a mesh.
 
-Stages and what they leave in the session folder:
+Range scans come from a scan method (:mod:`scanner.methods`); then
 
-1. ``scans/view_NNN.npz``: one range scan per view (decode, triangulate, crop),
-   posed from the reported turntable angle;
-2. ``poses.json``: the poses refined by ICP and a pose graph;
-3. ``mesh.ply``: TSDF fusion, marching cubes, cleaning.
+2. :func:`register` refines their poses by ICP and a pose graph, ``poses.json``;
+3. :func:`fuse` fuses them (TSDF), meshes, closes the bottom on the platform
+   and cleans the mesh.
 
-Each stage reads only what the previous ones wrote, so any of them can be rerun
-alone without the hardware.
+:mod:`scanner.session_reconstruct` runs them on a session, stage by stage
+through files, so any stage can be rerun alone without the hardware.
 """
 
 from __future__ import annotations
@@ -24,17 +23,11 @@ from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
-from calibration.rig_calibration import RigCalibration
-from scanner import __version__, meshing
-from scanner.capture import ViewRecord, load_view_frames
+from scanner import meshing
 from scanner.fusion import TsdfVolume
-from scanner.graycode import GrayCodeSequence
 from scanner.platform_closure import close_on_platform
-from scanner.ply import write_ply
 from scanner.range_scan import RangeScan
 from scanner.registration import RegistrationOptions, RegistrationResult, register_views
-from scanner.structured_light import ViewOptions, ViewProducts, process_view
-from scanner.working_volume import WorkingVolume
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +40,6 @@ class ReconstructOptions:
     ----------
     voxel_m : float
         TSDF voxel size.
-    view : ViewOptions
     registration : RegistrationOptions or None
         None skips the refinement (poses from the turntable angles only).
     min_component_fraction : float
@@ -71,7 +63,6 @@ class ReconstructOptions:
     """
 
     voxel_m: float = 0.001
-    view: ViewOptions = ViewOptions()
     registration: RegistrationOptions | None = field(default_factory=RegistrationOptions)
     min_component_fraction: float = 0.05
     weight_threshold: float = 0.01
@@ -90,38 +81,9 @@ class Reconstruction:
     triangles: np.ndarray
     normals: np.ndarray
     mesh_stats: meshing.MeshStats
-    first_view: ViewProducts | None
+    first_view: object | None       # the method's products for the first scan (previews)
     timings_s: dict[str, float]
     stage_s_per_view: dict[str, list[float]]
-
-
-def build_scans(session: Path, records: list[ViewRecord], sequence: GrayCodeSequence,
-                calibration: RigCalibration, volume: WorkingVolume, options: ReconstructOptions, *,
-                progress: bool = True, timings: dict[str, list[float]] | None = None):
-    """Stage 1: a range scan per view, written to ``scans/``. Returns the scans and view 0's products."""
-    scans, first = [], None
-    for rec in tqdm(records, desc="decode+triangulate", unit="view", disable=not progress, leave=False):
-        t0 = time.perf_counter()
-        frames = load_view_frames(session, rec)
-        t1 = time.perf_counter()
-        products = process_view(frames, sequence, calibration, rec.angle_deg, volume=volume,
-                                options=options.view)
-        t2 = time.perf_counter()
-        products.scan.save(session / "scans" / f"view_{rec.index:03d}.npz")
-        if timings is not None:
-            timings.setdefault("load_frames", []).append(t1 - t0)
-            timings.setdefault("save_scan", []).append(time.perf_counter() - t2)
-            for k, v in products.timings_s.items():
-                timings.setdefault(k, []).append(v)
-        if first is None:
-            first = products
-        if products.scan.count == 0:
-            log.warning("view %d produced no points inside the working volume", rec.index)
-        scans.append(products.scan)
-    if sum(s.count for s in scans) == 0:
-        raise ScannerError("no view produced any 3D points inside the working volume: is the object lit by "
-                           "the projector and inside the working volume, and the calibration right?")
-    return scans, first
 
 
 def register(session: Path, scans: list[RangeScan], options: ReconstructOptions) -> RegistrationResult | None:
@@ -158,31 +120,3 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
         log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
     return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
                               max_hole_radius_m=options.max_hole_radius_m)
-
-
-def reconstruct(session: Path, records: list[ViewRecord], sequence: GrayCodeSequence,
-                calibration: RigCalibration, volume: WorkingVolume, *,
-                options: ReconstructOptions = ReconstructOptions(), progress: bool = True,
-                mesh_comments: tuple[str, ...] = ()) -> Reconstruction:
-    """Run all stages on a captured session and write ``mesh.ply``."""
-    timings: dict[str, float] = {}
-    per_view: dict[str, list[float]] = {}
-    t = time.perf_counter()
-    scans, first = build_scans(session, records, sequence, calibration, volume, options,
-                               progress=progress, timings=per_view)
-    timings["scans"] = time.perf_counter() - t
-    t = time.perf_counter()
-    reg = register(session, scans, options)
-    if reg is not None:
-        scans = reg.apply(scans)
-    timings["registration"] = time.perf_counter() - t
-    t = time.perf_counter()
-    mesh = fuse(scans, options, progress=progress, timings=per_view)
-    timings["fusion_meshing"] = time.perf_counter() - t
-    t = time.perf_counter()
-    write_ply(session / "mesh.ply", mesh.vertices, mesh.triangles, mesh.normals,
-              comments=["scanner " + __version__, *mesh_comments])
-    timings["export"] = time.perf_counter() - t
-    return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
-                          timings, per_view)
-
