@@ -85,7 +85,8 @@ def _open(path: Path):
                        f"export it from the tool that wrote it as YAML or XML")
 
 
-def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None = None) -> RigCalibration:
+def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None = None,
+                translation_unit: str = "m") -> RigCalibration:
     """A rig calibration (camera, optional stereo pair) from an OpenCV FileStorage file.
 
     Parameters
@@ -94,6 +95,8 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
         ``.yaml``, ``.yml`` or ``.xml``.
     image_size : (width, height), optional
         Used when the file does not record the image size.
+    translation_unit : {"m", "mm"}
+        The unit of a stereo pair's ``T`` (OpenCV writes it in the calibration board's units).
 
     Raises
     ------
@@ -103,6 +106,9 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
     path = Path(path)
     if not path.is_file():
         raise ScannerError(f"OpenCV calibration file {path} does not exist")
+    if translation_unit not in ("m", "mm"):
+        raise ScannerError(f"translation_unit must be 'm' or 'mm', got {translation_unit!r}")
+    translation_scale = 1.0 if translation_unit == "m" else 1e-3
     fs = _open(path)
     try:
         k_key, k = _first(fs, CAMERA_MATRIX_KEYS)
@@ -111,6 +117,10 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
                                f"its keys are: {', '.join(_keys(fs)) or 'none'}")
         _, dist = _first(fs, DIST_KEYS)
         dist = np.zeros(5) if dist is None else np.asarray(dist, float).ravel()
+        if dist.size > 8 and np.any(dist[8:] != 0):
+            raise ScannerError(f"{path} uses OpenCV's thin-prism or tilted distortion model ({dist.size} "
+                               f"coefficients, non-zero beyond the 8th), which scanner does not model; "
+                               f"calibrate again with at most 8 coefficients")
         if dist.size not in (4, 5, 8):
             dist = np.concatenate([dist, np.zeros(5)])[: 5 if dist.size < 5 else 8]
         w = _first(fs, ("image_width", "width"))[1]
@@ -137,9 +147,14 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
             _, d2 = _first(fs, SECOND_DIST_KEYS)
             right = CameraModel(int(w), int(h), camera.K if k2 is None else np.asarray(k2).reshape(3, 3),
                                 camera.dist if d2 is None else np.asarray(d2, float).ravel())
+            t = np.asarray(t, float).ravel() * translation_scale
+            if np.linalg.norm(t) > 1.0:
+                raise ScannerError(f"{path}: the stereo baseline T is {np.linalg.norm(t):g} long, which as metres "
+                                   f"is implausible: it is probably in millimetres (OpenCV writes T in the board's "
+                                   f"units); import with --translation-unit mm")
             e = _first(fs, ("E",))[1]
             f = _first(fs, ("F",))[1]
-            rig.stereo = StereoPair(right, make_transform(rot, np.asarray(t, float).ravel()),
+            rig.stereo = StereoPair(right, make_transform(rot, t),
                                     None if e is None else np.asarray(e).reshape(3, 3),
                                     None if f is None else np.asarray(f).reshape(3, 3))
         return rig

@@ -170,5 +170,10 @@ class RigCalibration:
             raise ScannerError(f"calibration file {path} does not exist") from None
         except (OSError, ValueError) as e:
             raise ScannerError(f"cannot read calibration file {path}: {e}") from None
-        return cls.from_dict(d)
+        try:
+            return cls.from_dict(d)
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise ScannerError(f"calibration file {path} is incomplete or malformed ({type(e).__name__}: {e}); "
+                               f"write it again with 'scanner calibrate ...' or import it with "
+                               f"'scanner calibration import'") from None
 

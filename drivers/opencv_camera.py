@@ -202,8 +202,15 @@ class OpenCVCamera(Camera):
                 self._gain = float(value)
 
     def _set_exposure(self, exposure_s: float) -> None:
-        if not self._manual_exposure or self._cap is None:
+        if self._cap is None:
             return
+        if not self._manual_exposure:
+            if math.isclose(exposure_s, self._exposure_s, rel_tol=1e-6):
+                return                                  # the camera's own (automatic) setting, left alone
+            # Asked for another exposure (a multi-exposure scan, a calibration bracket): frames must really be
+            # taken at it, so the camera leaves its automatic exposure from now on.
+            log.info("%s: switching from automatic to manual exposure (%g s asked for)", self.name, exposure_s)
+            self._manual_exposure = True
         cap = self._cap
         for manual in (1.0, 0.25):                        # V4L2 menu value, then the old normalised one
             cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, manual)

@@ -33,6 +33,7 @@ from calibration.errors import ScannerError
 from calibration.intrinsics import IntrinsicsOptions
 from calibration.projector_calibration import ProjectorCalibrationOptions
 from calibration.rig_calibration import RigCalibration
+from drivers.errors import DeviceError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.calibration_frames import (
@@ -43,7 +44,8 @@ from scanner.calibration_frames import (
 )
 from scanner.capture import capture_view, completed_view, timestamp
 from scanner.graycode import GrayCodeSequence, PatternSpec, gray_code_sequence
-from scanner.image_io import write_png
+from scanner.image_io import to_grey, write_png
+from scanner.projector_latency import settle_frames
 
 log = logging.getLogger(__name__)
 
@@ -68,8 +70,16 @@ class TerminalOperator:
     """A person at the terminal, prompted for each pose (press Enter when the board is in place)."""
 
     def __init__(self, *, prompt=input, show=print) -> None:
-        self._prompt = prompt
+        self._ask = prompt
         self._show = show
+
+    def _prompt(self, text: str) -> None:
+        try:
+            self._ask(text)
+        except EOFError:
+            raise ScannerError("the calibration needs someone at the terminal to place the board, but there is "
+                               "no input (run it in an interactive terminal; frames taken so far are kept, "
+                               "so the same command resumes)") from None
 
     def describe(self) -> str:
         return "person at the terminal"
@@ -141,10 +151,13 @@ def _capture_response(folder: Path, rig: Rig, levels, factors) -> None:
     cam, proj = rig.camera, rig.projector
     w, h = proj.resolution
     level_files, exposure_files, exposures = [], [], []
+    settle = settle_frames(rig.calibration)
     for v in levels:
         proj.show(np.full((h, w), int(v), np.uint8))
+        for _ in range(settle):                 # frames that may still show the previous level
+            cam.capture()
         name = f"level_{int(v):03d}.png"
-        write_png(folder / name, _grey(cam.capture().image))
+        write_png(folder / name, to_grey(cam.capture().image))
         level_files.append(name)
     base = cam.exposure_s
     proj.show(np.full((h, w), 255, np.uint8))
@@ -152,7 +165,7 @@ def _capture_response(folder: Path, rig: Rig, levels, factors) -> None:
         for f in factors:
             cam.exposure_s = base * float(f)
             name = f"exposure_{round(cam.exposure_s * 1e6):06d}.png"
-            write_png(folder / name, _grey(cam.capture().image))
+            write_png(folder / name, to_grey(cam.capture().image))
             exposure_files.append(name)
             exposures.append(cam.exposure_s)
     finally:
@@ -163,8 +176,6 @@ def _capture_response(folder: Path, rig: Rig, levels, factors) -> None:
          "exposure_files": exposure_files, "created": timestamp()}, indent=1))
 
 
-def _grey(image: np.ndarray) -> np.ndarray:
-    return image if image.ndim == 2 else image.mean(axis=2).astype(image.dtype)
 
 
 def run_calibration_session(folder: Path, rig: Rig, *, operator: BoardOperator | None = None,
@@ -228,24 +239,37 @@ def _capture(folder: Path, rig: Rig, operator: BoardOperator | None, options: Ca
     gray = gray_code_sequence(*projector_size)
     white = _white_only(*projector_size)
     cam, proj, tt = rig.camera, rig.projector, rig.turntable
+    settle = settle_frames(rig.calibration)     # the projector's measured latency, if known
     for i in range(options.hand_poses):
         if completed_view(folder / "poses", i) is None:
             operator.place_board(i)
-            capture_view(folder / "poses", i, 0.0, camera=cam, projector=proj, turntable=None, sequence=gray)
+            capture_view(folder / "poses", i, 0.0, camera=cam, projector=proj, turntable=None, sequence=gray,
+                         settle_frames=settle)
     if not (folder / "response" / "response.json").exists():
         operator.place_board(0)
         _capture_response(folder / "response", rig, options.grey_levels, options.exposure_factors)
+    standing = [i for i in range(len(options.turntable_angles_deg))
+                if completed_view(folder / "turntable", i) is None]
     tt.set_motor(True)
-    tt.home()
-    operator.place_on_platform(flat=False)
-    for i, angle in enumerate(options.turntable_angles_deg):
-        if completed_view(folder / "turntable", i) is None:
-            capture_view(folder / "turntable", i, angle, camera=cam, projector=proj, turntable=tt, sequence=white)
-    if completed_view(folder / "platform", 0) is None:
-        tt.rotate_to(0.0)
-        operator.place_on_platform(flat=True)
-        capture_view(folder / "platform", 0, 0.0, camera=cam, projector=proj, turntable=tt, sequence=white)
-    tt.rotate_to(0.0)
+    if len(standing) == len(options.turntable_angles_deg):
+        tt.home()          # a resumed session keeps the zero of its first run (the platform was returned)
+    try:
+        if standing:
+            operator.place_on_platform(flat=False)
+        for i in standing:
+            capture_view(folder / "turntable", i, options.turntable_angles_deg[i], camera=cam, projector=proj,
+                         turntable=tt, sequence=white, settle_frames=settle)
+        if completed_view(folder / "platform", 0) is None:
+            tt.rotate_to(0.0)
+            operator.place_on_platform(flat=True)
+            capture_view(folder / "platform", 0, 0.0, camera=cam, projector=proj, turntable=tt, sequence=white,
+                         settle_frames=settle)
+    finally:
+        # Back to zero, so an interrupted session resumes from the same zero (no home sensor).
+        try:
+            tt.rotate_to(0.0)
+        except DeviceError as e:
+            log.warning("could not turn the platform back to zero (%s); turn it back by hand before resuming", e)
     if hasattr(operator, "remove_board"):
         operator.remove_board()
 

@@ -26,7 +26,7 @@ from drivers.camera import Camera
 from drivers.projector import Projector
 from drivers.turntable import Turntable
 from scanner.graycode import GrayCodeSequence
-from scanner.image_io import write_png
+from scanner.image_io import to_grey, write_png
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ class ViewRecord:
     timings_s: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def load(cls, path: Path) -> "ViewRecord":
+    def load(cls, path: Path) -> ViewRecord:
         d = json.loads(path.read_text())
         return cls(d["index"], d["angle_deg"], [CapturedFrame(**f) for f in d["frames"]],
                    d.get("timings_s", {}))
@@ -62,10 +62,6 @@ def view_dir(session: Path, index: int) -> Path:
     return session / "frames" / f"view_{index:03d}"
 
 
-def _grey(image: np.ndarray) -> np.ndarray:
-    if image.ndim == 3:
-        return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    return image
 
 
 def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera, projector: Projector,
@@ -106,7 +102,7 @@ def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera,
             last_seq = frame.sequence
             t_camera += time.perf_counter() - t0
             name = f"{i:03d}_{spec.name}.png"
-            pending.append((name, spec.name, frame, writer.submit(write_png, folder / name, _grey(frame.image))))
+            pending.append((name, spec.name, frame, writer.submit(write_png, folder / name, to_grey(frame.image))))
         t_wait = time.perf_counter()
         records = [CapturedFrame(name, pattern, frame.sequence, frame.timestamp_s, job.result())
                    for name, pattern, frame, job in pending]

@@ -127,9 +127,10 @@ class ColourDecodeOptions:
     level_window_px : float
         Half-width of the window in which a channel's level on the surface is taken (its maximum).
     camera_gamma : float
-        Frames are linearised as ``(value / full scale) ** camera_gamma`` first: cameras encode
-        with a gamma (about 1/2.2), and a blurred edge located on gamma-encoded values shifts
-        towards its dark side by a good fraction of a pixel. 1.0 for linear (raw) frames.
+        The camera's encoding gamma (value = linear ** camera_gamma, the convention of
+        :mod:`calibration.projector_response` and the phase decoder; about 1/2.2). Frames are
+        linearised first, because a blurred edge located on gamma-encoded values shifts towards
+        its dark side by a good fraction of a pixel. 1.0 for linear (raw) frames.
     extend_stripes : float
         A run's projector columns are extrapolated this many (camera) stripe widths beyond its
         first and last edge, up to the next detected edge, over pixels brighter than ``dark_level``.
@@ -171,7 +172,7 @@ class ColourDecodeOptions:
     vertical_tolerance_px: float = 1.0
     margin_px: float = 1.0
     level_window_px: float = 12.0
-    camera_gamma: float = 2.2
+    camera_gamma: float = 1 / 2.2
     extend_stripes: float = 1.0
     chain_support: int = 2
     chain_purity: float = 0.6
@@ -183,7 +184,6 @@ class ColourDecodeOptions:
     fill_tolerance_px: float = 1.5
     edge_smooth_rows: int = 1
     edge_smooth_tolerance_px: float = 0.5
-    smooth_tolerance_px: float = 0.5
 
 
 @dataclass(eq=False)
@@ -280,7 +280,7 @@ def decode_colour_stripes(image: np.ndarray, sequence: ColourStripeSequence, *,
     -------
     ColourStripeDecoding
     """
-    img = to_linear(image, options.camera_gamma)
+    img = to_linear(image, 1.0 / options.camera_gamma)
     h, w = img.shape[:2]
     rows, xs, _ = detect_edges(img, blur_px=options.blur_px, channel_floor=options.channel_floor,
                                dark_level=options.dark_level, edge_threshold=options.edge_threshold)

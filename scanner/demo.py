@@ -30,14 +30,13 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from calibration.atomic_io import write_text_atomic
+from calibration.atomic_io import write_bytes_atomic, write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from drivers.registry import open_rig
@@ -54,7 +53,6 @@ from scanner.evaluation import evaluate_mesh
 from scanner.methods import method_names
 from scanner.ply import read_ply
 from scanner.scan_session import resume_scan, start_scan
-from scanner.session import Session
 from scanner.session_reconstruct import default_options, reconstruct_session
 
 log = logging.getLogger(__name__)
@@ -201,9 +199,9 @@ def run_demo(options: DemoOptions) -> dict:
     for method in options.methods:
         reports[method] = _scan_and_evaluate(out, options, method, calibration, true_calibration)
     first = options.methods[0]
-    shutil.copyfile(out / f"scan_{first}" / "mesh.ply", out / "mesh.ply.tmp")
-    (out / "mesh.ply.tmp").replace(out / "mesh.ply")
-    shutil.copyfile(out / f"scan_{first}" / "ground_truth" / "object_placed.ply", out / "object_placed.ply")
+    write_bytes_atomic(out / "mesh.ply", (out / f"scan_{first}" / "mesh.ply").read_bytes())
+    write_bytes_atomic(out / "object_placed.ply",
+                       (out / f"scan_{first}" / "ground_truth" / "object_placed.ply").read_bytes())
     timings["total"] = time.perf_counter() - t_start
 
     main = reports[first]
@@ -278,7 +276,3 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     write_text_atomic(folder / "report.json", json.dumps(report, indent=2, default=json_default))
     return report
 
-
-def session_of(out: Path, method: str) -> Session:
-    """The session of ``method`` in a demo folder (for reprocessing: ``scanner reconstruct``)."""
-    return Session(Path(out) / f"scan_{method}")

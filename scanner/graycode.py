@@ -130,7 +130,8 @@ def gray_code_sequence(width: int, height: int, *, rows: bool = True,
     """
     if width < 2 or height < 2:
         raise ValueError(f"projector resolution must be at least 2x2, got {width}x{height}")
-    if xor_base_bit is not None and not 0 <= xor_base_bit < min(bits_for(width), bits_for(height)) - 1:
+    coded = [bits_for(width)] + ([bits_for(height)] if rows else [])
+    if xor_base_bit is not None and not 0 <= xor_base_bit < min(coded) - 1:
         raise ValueError(f"xor_base_bit must be a bit below the most significant one, got {xor_base_bit}")
     specs = [PatternSpec("white", None, -1, False), PatternSpec("black", None, -1, False)]
     axes = [("col", width)] + ([("row", height)] if rows else [])

@@ -1,4 +1,4 @@
-"""Lossless PNG files, written atomically."""
+"""Lossless PNG files, written atomically, and the one colour-to-grey conversion every stage uses."""
 
 from __future__ import annotations
 
@@ -23,3 +23,12 @@ def write_png(path: Path, image: np.ndarray, *, rgb: bool = False) -> str:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return hashlib.sha256(data).hexdigest()
+
+
+def to_grey(images: np.ndarray) -> np.ndarray:
+    """Grey image(s) from RGB ones ((H, W, 3) or (N, H, W, 3); OpenCV's luma weights); grey ones unchanged."""
+    if images.ndim == 4:
+        return np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in images])
+    if images.ndim == 3 and images.shape[2] == 3:
+        return cv2.cvtColor(images, cv2.COLOR_RGB2GRAY)
+    return images

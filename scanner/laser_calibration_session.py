@@ -39,7 +39,7 @@ from calibration.laser_planes import (
 )
 from calibration.rig_calibration import RigCalibration
 from drivers.rig import Rig
-from scanner.image_io import write_png
+from scanner.image_io import to_grey, write_png
 from scanner.laser_stripe import StripeOptions, find_stripe, laser_signal
 
 log = logging.getLogger(__name__)
@@ -80,14 +80,12 @@ class LaserView:
     pixels: list
 
 
-def _grey(image: np.ndarray) -> np.ndarray:
-    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
 
 
 def extract_view(name: str, board: Board, camera: CameraModel, on_images: list[np.ndarray],
                  off_image: np.ndarray | None, *, options: LaserCalibrationOptions) -> LaserView | None:
     """Board pose and stripe pixels of one pose; None when the board is not found."""
-    detection = board.detect(_grey(off_image if off_image is not None else on_images[0]))
+    detection = board.detect(to_grey(off_image if off_image is not None else on_images[0]))
     if detection is None:
         return None
     pose = board_pose(camera, detection)
@@ -167,11 +165,11 @@ def capture_laser_calibration(folder: Path, rig: Rig, *, operator=None,
         names = {"off": f"pose_{i:02d}_off.png"}
         for k in range(n):
             rig.laser.set_laser(k, False)
-        write_png(folder / names["off"], _grey(rig.camera.capture().image))
+        write_png(folder / names["off"], to_grey(rig.camera.capture().image))
         for k in range(n):
             rig.laser.set_laser(k, True)
             names[f"laser{k}"] = f"pose_{i:02d}_laser{k}.png"
-            write_png(folder / names[f"laser{k}"], _grey(rig.camera.capture().image))
+            write_png(folder / names[f"laser{k}"], to_grey(rig.camera.capture().image))
             rig.laser.set_laser(k, False)
         records.append(names)
     if hasattr(operator, "remove_board"):
@@ -192,6 +190,11 @@ def calibrate_laser_folder(folder: Path, camera: CameraModel, *,
     for rec in manifest["poses"]:
         off = _read(folder / rec["off"])
         on = [_read(folder / rec[f"laser{k}"]) for k in range(n)]
+        for image, name in zip([off, *on], [rec["off"], *(rec[f"laser{k}"] for k in range(n))]):
+            if image.shape[:2] != camera.shape:
+                raise ScannerError(f"{folder / name} is {image.shape[1]}x{image.shape[0]} but the camera "
+                                   f"calibration is for {camera.width}x{camera.height}; use the calibration "
+                                   f"of this camera at this resolution")
         view = extract_view(rec["off"], board, camera, on, off, options=options)
         if view is not None:
             views.append(view)

@@ -16,7 +16,7 @@ import numpy as np
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.phase_decode import PhaseDecodeOptions, PhaseDecoding, decode_phase_shift
-from scanner.phase_shift import PhaseShiftSequence, phase_shift_sequence
+from scanner.phase_shift import PhaseShiftSequence
 from scanner.range_scan import RangeScan
 from scanner.scan_plan import turntable_from_camera
 from scanner.triangulation import TriangulationOptions, triangulate
@@ -40,19 +40,6 @@ class PhaseViewProducts:
     projector_x: np.ndarray
     projector_y: np.ndarray
     timings_s: dict[str, float]
-
-
-def sequence_for_calibration(calibration: RigCalibration, **options) -> PhaseShiftSequence:
-    """The phase-shift sequence for the calibrated projector, pre-distorted by its measured response.
-
-    ``options`` are those of :func:`scanner.phase_shift.phase_shift_sequence`
-    (``steps``, ``period_px``, ``unwrapping``, ...).
-    """
-    if calibration.projector is None:
-        raise ScannerError("the rig calibration has no projector; phase shifting needs one")
-    return phase_shift_sequence(calibration.projector.width, calibration.projector.height,
-                                projector_gamma=calibration.projector_gamma,
-                                projector_response=calibration.projector_response, **options)
 
 
 def process_phase_view(frames: np.ndarray, sequence: PhaseShiftSequence, calibration: RigCalibration,

@@ -88,7 +88,11 @@ class ScanSection:
         """The scan plan; ``views`` (from the command line) replaces the file's."""
         if views is None and self.angles_deg is not None:
             return ScanPlan(self.angles_deg, self.exposures_s)
-        return ScanPlan.evenly(views or self.views or 16, start_deg=self.start_deg, exposures_s=self.exposures_s)
+        n = views if views is not None else self.views if self.views is not None else 16
+        try:
+            return ScanPlan.evenly(n, start_deg=self.start_deg, exposures_s=self.exposures_s)
+        except ValueError as e:
+            raise ScannerError(f"[scan] of the rig file: {e}") from None
 
 
 @dataclass(frozen=True)
@@ -230,9 +234,12 @@ def _section(cls: type, table: Any, where: str, *, tables: set[str] = frozenset(
                 raise ScannerError(f"{k} in {where} must be a table ([...{k}])")
             v = tuple(v.items())
         elif k in tuples:
-            if not isinstance(v, list):
-                raise ScannerError(f"{k} in {where} must be a list of numbers")
-            v = tuple(float(x) for x in v)
+            try:
+                if not isinstance(v, list) or any(isinstance(x, bool) for x in v):
+                    raise TypeError
+                v = tuple(float(x) for x in v)
+            except (TypeError, ValueError):
+                raise ScannerError(f"{k} in {where} must be a list of numbers, e.g. {k} = [0.01, 0.04]") from None
         elif isinstance(v, (list, dict)):
             raise ScannerError(f"{k} in {where} must be a single value")
         values[k] = v
@@ -243,7 +250,8 @@ def _section(cls: type, table: Any, where: str, *, tables: set[str] = frozenset(
 
 # --- building the rig ---------------------------------------------------------------------------------
 def build_rig(rig_file: RigFile) -> Rig:
-    """The rig's devices (not opened); ``calibration`` is the rig file's, else the devices' own."""
+    """The rig's devices (not opened); ``calibration`` is the rig file's, else the simulator's, else None
+    (see :func:`scanner.scan_session.start_scan` for cameras with a factory calibration)."""
     sim_rig = _open_sim(rig_file) if rig_file.uses_sim else None
     boards: dict[tuple[str, str | None], Any] = {}
     devices: dict[str, Any] = {}
@@ -268,15 +276,16 @@ def build_rig(rig_file: RigFile) -> Rig:
         except (TypeError, ValueError) as e:
             raise ScannerError(f"[{spec.role}] of {rig_file.path.name}: bad settings for the {spec.backend} "
                                f"driver: {e}") from None
+    # The rig file's calibration, else the simulator's; a camera's factory calibration (an OAK's) can
+    # only be read once it is open, which start_scan does.
     calibration = sim_rig.calibration if sim_rig is not None else None
-    if calibration is None and hasattr(devices["camera"], "factory_calibration"):
-        calibration = devices["camera"].factory_calibration()
     if rig_file.calibration is not None:
         calibration = RigCalibration.load(rig_file.calibration)
     description = dict(sim_rig.description) if sim_rig is not None else {}
     return Rig(camera=devices["camera"], projector=devices.get("projector"), turntable=devices.get("turntable"),
                laser=devices.get("laser"), calibration=calibration,
-               ground_truth=None if sim_rig is None else sim_rig.ground_truth, description=description)
+               ground_truth=None if sim_rig is None else sim_rig.ground_truth, description=description,
+               operator=None if sim_rig is None else sim_rig.operator)
 
 
 def _open_sim(rig_file: RigFile) -> Rig:

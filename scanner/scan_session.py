@@ -9,14 +9,16 @@ ground truth is stored under ``ground_truth/`` for evaluation; reconstruction
 never reads it.
 
 Resuming on a turntable without a home sensor (Ciclop, FabScan): the new run
-declares the platform's current position to be angle zero, so put the
-platform back at the position the scan started from (or leave it where it was
-if the board stayed powered and was not homed); registration corrects small
-differences.
+declares the platform's current position to be angle zero. A scan that stops
+(finished, interrupted or after a device fault) turns the platform back to
+its start when the turntable still answers; after a power loss or a killed
+process, turn it back to the start mark by hand before resuming.
+Registration corrects small differences.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import platform
@@ -122,6 +124,16 @@ def _capture(session: Session, rig: Rig, method: ScanMethod, policy: FaultPolicy
                            after_station=_ground_truth(session, rig))
 
 
+def _with_calibrated_response(method: ScanMethod, calibration) -> ScanMethod:
+    """A method that pre-distorts its patterns (``projector_gamma`` option) takes the calibrated
+    projector gamma when the rig file does not set one."""
+    options = method.options
+    if getattr(options, "projector_gamma", 0.0) is None and calibration.projector_gamma is not None:
+        log.info("patterns pre-distorted for the calibrated projector gamma %.3f", calibration.projector_gamma)
+        return type(method)(dataclasses.replace(options, projector_gamma=float(calibration.projector_gamma)))
+    return method
+
+
 def start_scan(rig_path: str | Path, out: str | Path, *, method: str | None = None, views: int | None = None,
                progress: bool = True, rig: Rig | None = None) -> ScanOutcome:
     """Create session ``out`` for the rig file ``rig_path`` and capture it.
@@ -137,10 +149,13 @@ def start_scan(rig_path: str | Path, out: str | Path, *, method: str | None = No
         raise ScannerError(f"{out} already holds a session; resume it with 'scanner scan --resume {out}' "
                            f"or choose another --out folder")
     rig = rig if rig is not None else build_rig(rig_file)
-    if rig.calibration is None:
-        raise ScannerError(f"{rig_file.path.name} names no calibration and its devices have none; calibrate "
-                           f"the rig ('scanner calibrate ...') and set calibration = \"FILE.json\" in it")
     with rig:
+        if rig.calibration is None and hasattr(rig.camera, "factory_calibration"):
+            rig.calibration = rig.camera.factory_calibration()       # e.g. an OAK's, read once it is open
+        if rig.calibration is None:
+            raise ScannerError(f"{rig_file.path.name} names no calibration and its devices have none; calibrate "
+                               f"the rig ('scanner calibrate ...') and set calibration = \"FILE.json\" in it")
+        scan_method = _with_calibrated_response(scan_method, rig.calibration)
         manifest = _manifest(rig, rig_file, scan_method, views)
         session = Session.create(out, manifest, rig.calibration)
         summary = _capture(session, rig, scan_method, rig_file.faults, progress)
@@ -179,7 +194,8 @@ def resume_scan(path: str | Path, *, method: str | None = None, views: int | Non
                            f"without --views, or start a new session")
     rig_file = session_rig_file(session)
     scan_method = session_method(session)
-    rig = rig if rig is not None else build_rig(rig_file)
+    # The session keeps its own copy of the calibration: the file the rig file names may have moved.
+    rig = rig if rig is not None else build_rig(dataclasses.replace(rig_file, calibration=None))
     rig.calibration = session.calibration
     with rig:
         now = (tuple(rig.camera.resolution), rig.projector.resolution if rig.projector is not None else None)

@@ -242,6 +242,19 @@ class _Capturer:
                               f"{st.angle_deg:.3f} deg")
 
 
+def _return_to_start(rig: Rig) -> None:
+    """Turn the platform back to angle zero, so a resumed run (which homes where the platform
+    stands: turntables without a home sensor) starts from the same place; best effort."""
+    tt = rig.turntable
+    if tt is None or not tt.is_open or not tt.motor_enabled:
+        return
+    try:
+        tt.rotate_to(0.0)
+    except DeviceError as e:
+        log.warning("could not turn the platform back to its start (%s): turn it back to the start mark "
+                    "by hand before resuming", e)
+
+
 def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: FaultPolicy = FaultPolicy(),
                     progress: bool = False, after_station: Callable[[StationRecord], None] | None = None
                     ) -> CaptureSummary:
@@ -289,6 +302,7 @@ def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: F
             rig.camera.exposure_s = cap.base_exposure_s
         except DeviceError as e:          # the camera may be the fault being reported
             log.debug("could not restore the camera's exposure: %s", e)
+        _return_to_start(rig)
     if rig.projector is not None:
         rig.projector.blank()
     return summary

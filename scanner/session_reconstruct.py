@@ -69,6 +69,10 @@ def _build_scans(session: Session, calibration: RigCalibration, work: Path,
     volume = WorkingVolume(radius_m=m.working_radius_m, height_m=m.working_height_m)
     scans, labels, first = [], [], None
     folder = work / "scans"
+    # Rebuilding the scans invalidates what was derived from the old ones: an interrupted rebuild must
+    # not leave an index (or poses) that a later --from-stage run would take as matching.
+    for stale in (folder / "index.json", work / "poses.json"):
+        stale.unlink(missing_ok=True)
     stream = method.range_scans(session, calibration, volume=volume)
     for ms in tqdm(stream, desc="range scans", unit="scan", disable=not progress, leave=False):
         t = time.perf_counter()

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from calibration import frames
-from calibration.rig_calibration import RigCalibration
+from calibration.rig_calibration import LaserPlane, RigCalibration
 from sim.render import Renderer
 from sim.turntable import SimTurntable
 from sim.world import World
@@ -85,9 +85,15 @@ class SimGroundTruth:
     def calibration(self) -> RigCalibration:
         """The true rig geometry, at the rendered camera resolution and the current homing."""
         cal = self._world.config.true_calibration()
-        cal.laser_planes = list(self._world.true_laser_planes)
+        # In this camera's frame (the main one, or e.g. a stereo rig's second camera).
+        main_from_this = cal.camera_from_base @ self._renderer.rig_from_camera
+        cal.laser_planes = [LaserPlane(main_from_this[:3, :3].T @ p.normal,
+                                       p.distance_m - float(p.normal @ main_from_this[:3, 3]), p.residual_mm)
+                            for p in self._world.true_laser_planes]
         cal.camera = self._renderer.camera
-        cal.camera_from_base = cal.camera_from_base @ frames.rotation_z(self._turntable.home_offset_deg)
+        cal.camera_from_projector = self._renderer.camera_from_projector
+        cal.camera_from_base = frames.invert(self._renderer.rig_from_camera) @ frames.rotation_z(
+            self._turntable.home_offset_deg)
         return cal
 
     def turntable_angle_deg(self) -> float:

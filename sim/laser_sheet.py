@@ -162,7 +162,6 @@ class LaserSheetSource:
         self.config = config
         self.seed = int(seed)
         self.sheets = laser_sheets(world.config, config)
-        self._camera_from_rig = world.config.camera_from_base()
         self._cache_key = None
         self._cache: dict[int, np.ndarray] = {}
 
@@ -170,7 +169,7 @@ class LaserSheetSource:
         on = [i for i in range(self.config.count) if i < len(self.world.lasers_on) and self.world.lasers_on[i]]
         if not on:
             return None
-        key = (id(geometry), geometry.angle_deg, getattr(self.world, "scene_version", 0))
+        key = (id(renderer), id(geometry), geometry.angle_deg, getattr(self.world, "scene_version", 0))
         if key != self._cache_key:
             self._cache_key, self._cache = key, {}
         total = None
@@ -192,9 +191,10 @@ class LaserSheetSource:
     def _laser_radiance(self, renderer, g, index: int) -> np.ndarray:
         cfg, sheet = self.config, self.sheets[index]
         cam = renderer.camera
-        n_c = frames.rotate(self._camera_from_rig, sheet.normal)
-        apex_c = frames.apply(self._camera_from_rig, sheet.apex)
-        aim_c = frames.rotate(self._camera_from_rig, sheet.aim)
+        camera_from_rig = frames.invert(renderer.rig_from_camera)     # the camera this renderer draws
+        n_c = frames.rotate(camera_from_rig, sheet.normal)
+        apex_c = frames.apply(camera_from_rig, sheet.apex)
+        aim_c = frames.rotate(camera_from_rig, sheet.aim)
         d_c = float(n_c @ apex_c)
         out = np.zeros(g.shape, np.float32)
         p_all = g.points_camera
@@ -225,7 +225,7 @@ class LaserSheetSource:
         cand = np.flatnonzero(near & (cos > 0) & in_fan)
         if cand.size == 0:
             return out
-        lit = ~self._shadowed(p[cand], light[cand], g.angle_deg)
+        lit = ~self._shadowed(p[cand], light[cand], g.angle_deg, renderer.rig_from_camera)
         cand = cand[lit]
         if cand.size == 0:
             return out
@@ -247,9 +247,9 @@ class LaserSheetSource:
         flat[g.index[sel[cand]]] = value.astype(np.float32)
         return out
 
-    def _shadowed(self, p_cam: np.ndarray, light_cam: np.ndarray, angle_deg: float) -> np.ndarray:
-        """(K,) bool: something lies between the points and the laser's apex."""
-        rig_from_camera = frames.invert(self._camera_from_rig)
+    def _shadowed(self, p_cam: np.ndarray, light_cam: np.ndarray, angle_deg: float,
+                  rig_from_camera: np.ndarray) -> np.ndarray:
+        """(K,) bool: something lies between the points (camera frame) and the laser's apex."""
         tt_from_cam = frames.rotation_z(-angle_deg) @ rig_from_camera
         rays = np.empty((len(p_cam), 6), np.float32)
         rays[:, :3] = frames.apply(tt_from_cam, p_cam)

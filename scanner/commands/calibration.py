@@ -29,6 +29,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     imp = verbs.add_parser("import", help="OpenCV YAML/XML -> rig calibration JSON")
     imp.add_argument("file", type=Path, help="OpenCV FileStorage .yaml/.yml/.xml")
     imp.add_argument("--out", required=True, type=Path, help="rig calibration JSON to write")
+    imp.add_argument("--translation-unit", choices=("m", "mm"), default="m",
+                     help="unit of a stereo pair's T in the file (OpenCV writes the board's units; default m)")
     imp.add_argument("--image-size", type=_size, default=None, metavar="WIDTHxHEIGHT",
                      help="image size, when the file does not record it")
     exp = verbs.add_parser("export", help="rig calibration JSON -> OpenCV YAML/XML")
@@ -42,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from calibration.rig_calibration import RigCalibration
 
     if args.verb == "import":
-        rig = read_opencv(args.file, image_size=args.image_size)
+        rig = read_opencv(args.file, image_size=args.image_size, translation_unit=args.translation_unit)
         rig.save(args.out)
         k = rig.camera.K
         print(f"imported {args.file}: {rig.camera.width}x{rig.camera.height}, fx {k[0, 0]:.2f} fy {k[1, 1]:.2f} "

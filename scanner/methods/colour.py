@@ -52,7 +52,8 @@ class ColourOptions:
         8 camera pixels wide on the simulated 1280x1024 rig; stripes under ~4 camera pixels
         decode poorly, so use wider ones with lower camera resolutions (10 at 480 pixels wide).
     camera_gamma : float
-        The camera's encoding gamma undone before decoding (1.0 for linear frames).
+        The camera's encoding gamma (value = linear ** camera_gamma, about 1/2.2), undone before
+        decoding; 1.0 for linear frames.
     passes : int
         Dynamic-programming passes (more recover more stripes that occlusions put out of order).
     edge_threshold, min_score : float

@@ -15,12 +15,12 @@ import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.graycode import GrayCodeSequence, GrayDecodeOptions, gray_code_sequence
+from scanner.image_io import to_grey
 from scanner.methods.base import (
     DeviceNeeds,
     FrameSpec,
@@ -115,7 +115,7 @@ class GrayCodeMethod(ScanMethod):
             groups = _exposure_groups(station.frame_names, [s.name for s in seq.specs])
             products = []
             for names in groups:
-                frames = _grey(reader.load_frames(station.index, names))
+                frames = to_grey(reader.load_frames(station.index, names))
                 products.append(process_view(frames, seq, calibration, station.angle_deg, volume=volume,
                                              options=view_options))
             scan = products[0].scan if len(products) == 1 else _merge([p.scan for p in products])
@@ -139,10 +139,6 @@ def _exposure_groups(names: tuple[str, ...], patterns: list[str]) -> list[list[s
     return groups
 
 
-def _grey(frames: np.ndarray) -> np.ndarray:
-    if frames.ndim == 4:
-        return np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames])
-    return frames
 
 
 def _merge(scans: list[RangeScan]) -> RangeScan:

@@ -132,6 +132,12 @@ class LaserLineMethod(ScanMethod):
             raise ScannerError("the session has no captured stations; capture (or resume) the scan first")
         log.info("laser stripes: median %s rows per laser and station", np.median(np.array(counts), axis=0))
         per_sector = {"stripes": t_stripe / max(options.sectors, 1), "triangulate": t_tri / max(options.sectors, 1)}
-        for k, scan in enumerate(accumulate_sectors(camera, stations, base, options=options)):
-            t0 = time.perf_counter()
+        sectors = accumulate_sectors(camera, stations, base, options=options)
+        k = 0
+        while True:
+            t0 = time.perf_counter()           # the generator builds the sector when asked for it
+            scan = next(sectors, None)
+            if scan is None:
+                break
             yield MethodScan(f"sector_{k:02d}", scan, {**per_sector, "accumulate": time.perf_counter() - t0})
+            k += 1

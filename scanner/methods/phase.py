@@ -11,7 +11,8 @@ short one; pixels saturated at every exposure are dropped.
 
 The projector response is pre-distorted into the patterns from the
 ``projector_gamma`` option (patterns are drawn before any calibration is at
-hand; set it from ``RigCalibration.projector_gamma``). A calibration whose
+hand; :func:`scanner.scan_session.start_scan` sets it from the rig's
+calibrated ``RigCalibration.projector_gamma`` when the rig file does not). A calibration whose
 gamma differs is reported when reconstructing.
 """
 
@@ -19,15 +20,16 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
+from scanner.image_io import to_grey
 from scanner.methods.base import (
     DeviceNeeds,
     FrameSpec,
@@ -136,7 +138,8 @@ class PhaseShiftMethod(ScanMethod):
         if size is None:
             raise ScannerError("the session has no projector size and the calibration no projector; "
                                "the phase method cannot decode it")
-        if calibration.projector_gamma is not None and self.options.projector_gamma != calibration.projector_gamma:
+        if calibration.projector_gamma is not None and not math.isclose(
+                self.options.projector_gamma or 1.0, calibration.projector_gamma, rel_tol=0.02):
             log.warning("the calibration's projector gamma is %.3f but the patterns were pre-distorted for %s; "
                         "capture with --method-option projector_gamma=%.3f for the most accurate phase",
                         calibration.projector_gamma, self.options.projector_gamma, calibration.projector_gamma)
@@ -147,9 +150,9 @@ class PhaseShiftMethod(ScanMethod):
             groups = _exposure_groups(station.frame_names, patterns)
             exclude = None
             if len(groups) == 1:
-                frames = _grey(reader.load_frames(station.index, groups[0][1]))
+                frames = to_grey(reader.load_frames(station.index, groups[0][1]))
             else:
-                merged = merge_exposures([_grey(reader.load_frames(station.index, names)) for _, names in groups],
+                merged = merge_exposures([to_grey(reader.load_frames(station.index, names)) for _, names in groups],
                                          [e for e, _ in groups], camera_gamma=self.options.camera_gamma)
                 frames, exclude = merged.frames, merged.saturated
             products = process_phase_view(frames, seq, calibration, station.angle_deg, volume=volume,
@@ -171,7 +174,3 @@ def _exposure_groups(names: tuple[str, ...], patterns: list[str]) -> list[tuple[
     return groups
 
 
-def _grey(frames: np.ndarray) -> np.ndarray:
-    if frames.ndim == 4:
-        return np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames])
-    return frames

@@ -221,3 +221,13 @@ def test_real_uvc_camera_delivers_fresh_frames():
         t0 = time.monotonic()
         a, b = cam.capture(), cam.capture()
     assert a.image.size > 0 and b.sequence == a.sequence + 1 and b.timestamp_s > a.timestamp_s >= t0 - 0.5
+
+
+def test_asking_for_an_exposure_leaves_automatic_mode():
+    """Exposure brackets must really change the exposure, also on a camera opened in automatic mode."""
+    fake = FakeCapture()
+    with OpenCVCamera(0, capture_factory=lambda s, a: fake) as cam:
+        cam.exposure_s = 0.004
+        frame = cam.capture()
+    assert any(p == cv2.CAP_PROP_AUTO_EXPOSURE for p, _ in fake.sets)
+    assert frame.exposure_s == pytest.approx(0.004, rel=0.1)

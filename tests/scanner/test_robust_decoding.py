@@ -144,23 +144,20 @@ def test_saturated_pixels_are_rejected_and_recovered_by_a_short_exposure(method,
 
 @pytest.mark.parametrize("method", METHODS)
 def test_glossy_object(method, baseline):
-    if not _renders_differently(object_specular=1.0):
-        pytest.skip("the simulator does not render a specular lobe yet")
+    assert _renders_differently(object_specular=1.0)      # the effect under test is rendered
     # A strong, broad lobe: highlights saturate the camera over several per cent of the object.
     _check(method, baseline, object_specular=2.0, object_shininess=20.0)
 
 
 @pytest.mark.parametrize("method", METHODS)
 def test_subsurface_scattering(method, baseline):
-    if not _renders_differently(object_subsurface_mm=5.0):
-        pytest.skip("the simulator does not render subsurface scattering yet")
+    assert _renders_differently(object_subsurface_mm=5.0)
     _check(method, baseline, object_subsurface_mm=1.0)
 
 
 def test_xor_codes_survive_interreflections(baseline):
     """Strong interreflection flips the wide Gray stripes; XOR codes (base stripes 32 px) do not."""
-    if not _renders_differently(interreflection=1.0):
-        pytest.skip("the simulator does not render interreflections yet")
+    assert _renders_differently(interreflection=1.0)
     _, plain_wrong = _score(*_view("gray", interreflection=1.0))
     xor_n, xor_wrong = _score(*_view("gray", interreflection=1.0, xor_base_bit=4))
     assert xor_n >= 0.8 * baseline["gray"] and xor_wrong <= 0.01
