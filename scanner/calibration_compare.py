@@ -34,7 +34,7 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def compare_calibrations(estimated: RigCalibration, true: RigCalibration) -> dict:
-    """JSON-ready comparison: intrinsics, ``camera_from_projector``, turntable axis, gamma.
+    """JSON-ready comparison: intrinsics, ``camera_from_projector``, turntable axis, laser planes, gamma.
 
     Pixel errors are at ``estimated``'s resolution (the two must have one camera size).
     """
@@ -59,6 +59,14 @@ def compare_calibrations(estimated: RigCalibration, true: RigCalibration) -> dic
         "base_rotation_error_deg": frames.rotation_angle_deg(
             (frames.invert(true.camera_from_base) @ estimated.camera_from_base)[:3, :3]),
     }
+    if estimated.laser_planes and len(estimated.laser_planes) == len(true.laser_planes):
+        out["laser_planes"] = []
+        for pe_, pt_ in zip(estimated.laser_planes, true.laser_planes):
+            sign = 1.0 if pe_.normal @ pt_.normal >= 0 else -1.0       # a plane's normal has two signs
+            out["laser_planes"].append({
+                "normal_error_deg": _angle_deg(sign * pe_.normal, pt_.normal),
+                "distance_error_mm": float((sign * pe_.distance_m - pt_.distance_m) * 1000),
+                "residual_mm": pe_.residual_mm})
     true_gamma = true.projector_gamma
     out["projector_gamma"] = {"estimated": estimated.projector_gamma, "true": true_gamma,
                               "error": None if estimated.projector_gamma is None or true_gamma is None
