@@ -187,7 +187,11 @@ class GrayCodeDecoding:
 
 @dataclass(frozen=True)
 class GrayDecodeOptions:
-    """Thresholds of the decoder, in grey levels of 8-bit images (scaled for 16-bit).
+    """Thresholds of the decoder, in grey levels of 8-bit images.
+
+    For uint16 frames they are scaled to the frames' bit depth, taken from the
+    white frame: 10-, 12- and 14-bit sensors deliver values up to 1023, 4095
+    or 16383 in 16-bit images.
 
     Attributes
     ----------
@@ -214,6 +218,15 @@ class GrayDecodeOptions:
     min_bit_contrast_fraction: float = 0.08
     saturation_level: float | None = None
     min_neighbour_modulation_fraction: float | None = None
+
+
+def _threshold_scale(white: np.ndarray, dtype) -> float:
+    """Factor from 8-bit grey levels to the frames' levels (uint16: by the white frame's bit depth)."""
+    if dtype != np.uint16:
+        return 1.0
+    top = float(np.percentile(np.asarray(white)[::4, ::4], 99.9))
+    bits = next((b for b in (10, 12, 14) if top < (1 << b)), 16)
+    return ((1 << bits) - 1) / 255.0
 
 
 def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSequence, *,
@@ -249,7 +262,7 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
     for f in frames:
         if f.shape != shape or f.dtype != dtype:
             raise ScannerError("Gray-code frames differ in size or type; all must come from one camera")
-    scale = 257.0 if dtype == np.uint16 else 1.0
+    scale = _threshold_scale(frames[[spec.name for spec in sequence.specs].index("white")], dtype)
     by_name = {s.name: i for i, s in enumerate(sequence.specs)}
     axes = []
     for axis, n in (("col", sequence.width), ("row", sequence.height)):

@@ -95,3 +95,15 @@ def test_stripe_edges_give_subpixel_columns():
     assert np.median(sub_err) < 0.1 < np.median(int_err)
     rows_ok = d.row_valid & (map_y > 2) & (map_y < 93)
     assert np.median(np.abs(py - map_y)[rows_ok]) < 0.1
+
+
+def test_12_bit_frames_in_16_bit_images_decode_like_8_bit_ones():
+    """A 12-bit sensor's frames (values up to 4095 in uint16) use thresholds scaled to 12 bits."""
+    seq = gray_code_sequence(64, 16, rows=False)
+    frames8 = np.stack([np.where(seq.image(i) > 0, 200, 20).astype(np.uint8)[:1].repeat(8, 0)
+                        for i in range(len(seq))])
+    frames12 = (frames8.astype(np.uint16) * 16)
+    d8 = decode_gray_code(frames8, seq)
+    d12 = decode_gray_code(frames12, seq)
+    assert d8.column_valid.all()
+    assert np.array_equal(d12.column_valid, d8.column_valid) and np.array_equal(d12.column, d8.column)
