@@ -186,6 +186,16 @@ class ScanMethod(ABC):
         """The (height, width) or (height, width, 3) uint8 image of pattern id ``pattern``."""
         raise ScannerError(f"method {self.name!r} has no projector patterns (asked for {pattern!r})")
 
+    def projector_size(self, reader: SessionReader, calibration: RigCalibration) -> tuple[int, int]:
+        """The projector size the session's patterns were drawn for (the calibration's if not recorded)."""
+        size = reader.projector_size
+        if size is None and calibration.projector is not None:
+            size = (calibration.projector.width, calibration.projector.height)
+        if size is None:
+            raise ScannerError(f"the session has no projector size and the calibration no projector; "
+                               f"the {self.name} method cannot decode it")
+        return tuple(size)
+
     @abstractmethod
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:

@@ -148,12 +148,7 @@ class ColourStripeMethod(ScanMethod):
 
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
-        size = reader.projector_size
-        if size is None and calibration.projector is not None:
-            size = (calibration.projector.width, calibration.projector.height)
-        if size is None:
-            raise ScannerError("the session has no projector size and the calibration no projector; "
-                               "the colour method cannot decode it")
+        size = self.projector_size(reader, calibration)
         seq = self.sequence(size)
         for station in reader.captured_stations():
             if PATTERN not in station.frame_names:

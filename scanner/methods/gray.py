@@ -103,12 +103,7 @@ class GrayCodeMethod(ScanMethod):
 
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
-        size = reader.projector_size
-        if size is None and calibration.projector is not None:
-            size = (calibration.projector.width, calibration.projector.height)
-        if size is None:
-            raise ScannerError("the session has no projector size and the calibration no projector; "
-                               "the gray method cannot decode it")
+        size = self.projector_size(reader, calibration)
         seq = self.sequence(size)
         view_options = self.options.view_options()
         for station in reader.captured_stations():

@@ -132,12 +132,7 @@ class PhaseShiftMethod(ScanMethod):
 
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
-        size = reader.projector_size
-        if size is None and calibration.projector is not None:
-            size = (calibration.projector.width, calibration.projector.height)
-        if size is None:
-            raise ScannerError("the session has no projector size and the calibration no projector; "
-                               "the phase method cannot decode it")
+        size = self.projector_size(reader, calibration)
         if calibration.projector_gamma is not None and not math.isclose(
                 self.options.projector_gamma or 1.0, calibration.projector_gamma, rel_tol=0.02):
             log.warning("the calibration's projector gamma is %.3f but the patterns were pre-distorted for %s; "
