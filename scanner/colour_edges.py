@@ -116,7 +116,9 @@ def transition_scores(change: np.ndarray, reliable: np.ndarray, transitions: np.
     per_channel = np.where(q != 0, flip, still)
     per_channel = np.where(reliable[:, None, :], per_channel, np.inf)
     s = per_channel.min(axis=2)
-    # An edge must show at least one reliable flip that the transition also has.
-    s[~np.isfinite(s)] = -1.0
+    # An edge must show at least one reliable flip that the transition also has: an edge whose
+    # reliable channels all stay would otherwise match every transition that keeps them.
+    has_flip = ((q != 0) & reliable[:, None, :]).any(axis=2)
+    s[~(has_flip & np.isfinite(s))] = -1.0
     return s.astype(np.float32), inverse.ravel()
 
