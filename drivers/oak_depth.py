@@ -1,7 +1,7 @@
 """The OAK's on-device stereo depth as a range source (depthai v3 StereoDepth node).
 
 Drivers return arrays and a camera model, not range scans: the scanner side
-turns a :class:`DepthFrame` into a range scan. See :mod:`drivers.oak_camera`
+turns a :class:`DepthFrame` into a range scan (``scanner.depth_scan.depth_to_range_scan``). See :mod:`drivers.oak_camera`
 for the device handling shared with the camera backend.
 """
 
