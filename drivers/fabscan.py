@@ -93,6 +93,7 @@ class FabScanBoard(SerialBoard):
         self.stall_margin_s = float(stall_margin_s)
         self._sign = -1 if invert else 1
         self._steps = 0
+        self._position_lost = False
         self.firmware_version: str | None = None
         self.board_id: int | None = None
 
@@ -115,6 +116,7 @@ class FabScanBoard(SerialBoard):
             self._conn.close()
             raise
         self._steps = 0
+        self._position_lost = False
         log.info("connected to the FabScan board on %s (firmware %s, board %s)", self.port,
                  self.firmware_version, BOARDS.get(self.board_id, self.board_id))
 
@@ -180,13 +182,22 @@ class FabScanBoard(SerialBoard):
         return self._steps * 360.0 / self.steps_per_rev
 
     def _move_to(self, angle_deg: float) -> None:
+        if self._position_lost:
+            raise DeviceError(f"{self.name}: the position on {self.port} is unknown since a move stalled (the "
+                              f"board may have finished it late); close and reopen the board, turn the platform "
+                              f"back to its start mark, then resume")
         target = round(angle_deg * self.steps_per_rev / 360.0)
         delta = target - self._steps
         if delta == 0:
             return
         expected_s = move_duration_s(delta, self.speed_steps_s, self.acceleration_steps_s2)
-        self._command(f"G02 T{self._sign * delta} F{self.speed_steps_s:g}", timeout_s=1.25 * expected_s +
-                      self.stall_margin_s, stall=f"its move to {angle_deg:g} deg (expected {expected_s:.1f} s)")
+        try:
+            self._command(f"G02 T{self._sign * delta} F{self.speed_steps_s:g}", timeout_s=1.25 * expected_s +
+                          self.stall_margin_s, stall=f"its move to {angle_deg:g} deg (expected {expected_s:.1f} s)")
+        except DeviceTimeoutError:
+            # Repeating the relative move could turn the platform twice: refuse further moves instead.
+            self._position_lost = True
+            raise
         self._steps = target
 
     def start_move_steps(self, steps: int) -> None:

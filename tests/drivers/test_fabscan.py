@@ -119,7 +119,11 @@ def test_real_board_moves_and_switches_lasers():
     with board, board.turntable as tt, board.laser as laser:
         tt.set_motor(True)
         tt.rotate_to(10)
+        assert tt.position_deg == pytest.approx(10, abs=360 / 3200)
         tt.rotate_to(0)
+        assert tt.position_deg == pytest.approx(0, abs=360 / 3200)
         for i in range(2):
             laser.set_laser(i, True)
+            assert laser.is_on(i)
             laser.set_laser(i, False)
+            assert not laser.is_on(i)

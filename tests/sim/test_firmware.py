@@ -202,6 +202,9 @@ def test_stalled_move_then_resume(scheme, board):
             tt.rotate_to(90)
             assert world.true_angle_deg == pytest.approx(90.0)
             assert tt.position_deg == 90
+        else:                                         # a relative move repeated could turn it twice
+            with pytest.raises(DeviceError, match="position .* is unknown"):
+                tt.rotate_to(90)
     if scheme == "sim-fabscan":                       # the FabScan board must be reopened (it reboots)
         with board(url).turntable as tt:
             tt.set_motor(True)
