@@ -98,7 +98,7 @@ def scan_benchmark(views: int, camera_width: int, keep: Path | None) -> dict:
             "completeness": acc["completeness"], "f_score": acc["f_score"], "diagonal_m": acc["diagonal_m"],
             "points": len(pts), "points_median_error_mm": float(1000 * np.median(d)),
             "points_median_error_pct_diagonal": float(100 * np.median(d) / acc["diagonal_m"]),
-            "meets_0p1_pct_target": bool(acc["relative_to_diagonal"]["accuracy_median"] <= 0.001)}
+            "meets_0p1_pct_target_true_calibration": bool(acc["relative_to_diagonal"]["accuracy_median"] <= 0.001)}
 
 
 def main() -> int:

@@ -70,9 +70,10 @@ class FaultPolicy:
     dropped_frames : {"recapture", "accept"}
         What a gap in the camera's frame numbers means. "recapture": frames
         were dropped, so the frame may predate the pattern: take it again.
-        "accept": the camera streams continuously and its counter runs on
-        between captures (an OAK: its driver guarantees freshness by the
-        exposure timestamps instead); only stale frames are taken again.
+        "accept": for a camera whose counter runs on between captures
+        (freshness guaranteed by its timestamps instead); only stale frames
+        are taken again. The drivers here count returned frames, so
+        "recapture" suits them all.
     """
 
     on_fault: str = "retry"

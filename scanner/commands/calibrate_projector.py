@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from calibration.errors import ScannerError
+from scanner.commands.args import image_size
 
 NAME = "projector"
 
@@ -28,24 +29,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
                        epilog=_LAYOUT, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folder", type=Path, help="calibration folder (see the layout below)")
     p.add_argument("--board", required=True, help="board spec, e.g. checkerboard:9x7:0.025, or a board JSON file")
-    p.add_argument("--projector-size", required=True, metavar="WIDTHxHEIGHT", help="projector resolution, e.g. 1024x768")
+    p.add_argument("--projector-size", required=True, type=image_size, metavar="WIDTHxHEIGHT", help="projector resolution, e.g. 1024x768")
     p.add_argument("--calibration", type=Path, default=None,
                    help="rig calibration JSON to update (its camera is kept as the starting point)")
     p.add_argument("--out", required=True, type=Path, help="rig calibration JSON to write")
     p.add_argument("--fix-intrinsics", action="store_true",
                    help="keep camera and projector intrinsics fixed in the stereo step")
     return p
-
-
-def _size(text: str) -> tuple[int, int]:
-    w, sep, h = text.lower().partition("x")
-    try:
-        size = (int(w), int(h))
-    except ValueError:
-        size = (0, 0)
-    if not sep or min(size) < 2:
-        raise ScannerError(f"--projector-size expects WIDTHxHEIGHT, e.g. 1024x768, got {text!r}")
-    return size
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if not (args.folder / "poses").is_dir():
         raise ScannerError(f"{args.folder} has no poses/ folder; see `scanner calibrate projector --help` for the layout")
     board = parse_board(args.board)
-    size = _size(args.projector_size)
+    size = args.projector_size
     cam = calibrate_camera_from_poses(args.folder / "poses", board)
     base = None if args.calibration is None else RigCalibration.load(args.calibration)
     if base is not None:

@@ -6,19 +6,9 @@ import argparse
 from pathlib import Path
 
 from calibration.errors import ScannerError
+from scanner.commands.args import image_size
 
 NAME = "calibration"
-
-
-def _size(text: str) -> tuple[int, int]:
-    w, sep, h = text.lower().partition("x")
-    try:
-        size = (int(w), int(h))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}") from None
-    if not sep or min(size) <= 0:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}")
-    return size
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -31,7 +21,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     imp.add_argument("--out", required=True, type=Path, help="rig calibration JSON to write")
     imp.add_argument("--translation-unit", choices=("m", "mm"), default="m",
                      help="unit of a stereo pair's T in the file (OpenCV writes the board's units; default m)")
-    imp.add_argument("--image-size", type=_size, default=None, metavar="WIDTHxHEIGHT",
+    imp.add_argument("--image-size", type=image_size, default=None, metavar="WIDTHxHEIGHT",
                      help="image size, when the file does not record it")
     exp = verbs.add_parser("export", help="rig calibration JSON -> OpenCV YAML/XML")
     exp.add_argument("file", type=Path, help="rig calibration JSON")
