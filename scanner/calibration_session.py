@@ -131,12 +131,12 @@ def _white_only(width: int, height: int) -> GrayCodeSequence:
     return GrayCodeSequence(width, height, [PatternSpec("white", None, -1, False)])
 
 
-def _settings(options: CalibrationSessionOptions, projector_size: tuple[int, int]) -> dict:
+def _settings(options: CalibrationSessionOptions, projector_size: tuple[int, int] | None) -> dict:
     """What the frames depend on (a folder of other capture settings is refused)."""
     d = asdict(options)
     d.pop("camera")
     d.pop("projector")
-    d["projector_size"] = list(projector_size)
+    d["projector_size"] = None if projector_size is None else list(projector_size)
     return json.loads(json.dumps(d))
 
 
@@ -194,9 +194,10 @@ def run_calibration_session(folder: Path, rig: Rig, *, operator: BoardOperator |
     folder = Path(folder)
     operator = operator or rig.operator
     parse_board(options.board)                  # a bad spec fails before anything is written
-    if rig.projector is None or rig.turntable is None:
-        raise ScannerError("a calibration session needs a rig with a projector and a turntable")
-    projector_size = tuple(rig.projector.resolution)
+    if rig.turntable is None:
+        raise ScannerError("a calibration session needs a rig with a turntable (calibrate a camera alone with "
+                           "'scanner calibrate camera IMAGES...')")
+    projector_size = None if rig.projector is None else tuple(rig.projector.resolution)
     settings = _settings(options, projector_size)
     manifest = folder / "session.json"
     result_path = folder / "rig_calibration.json"
@@ -214,16 +215,16 @@ def run_calibration_session(folder: Path, rig: Rig, *, operator: BoardOperator |
                                                 "settings": settings}, indent=1))
     write_text_atomic(manifest, json.dumps({**json.loads(manifest.read_text()), "estimation": _estimation(options)},
                                            indent=1))
-    if not _captured(folder, options):
+    if not _captured(folder, options, projector=projector_size is not None):
         _capture(folder, rig, operator, options, projector_size)
     calibration = calibrate_folder(folder, options=options, projector_size=projector_size)
     calibration.save(result_path)
     return calibration
 
 
-def _captured(folder: Path, options: CalibrationSessionOptions) -> bool:
+def _captured(folder: Path, options: CalibrationSessionOptions, *, projector: bool = True) -> bool:
     return (all(completed_view(folder / "poses", i) for i in range(options.hand_poses))
-            and (folder / "response" / "response.json").exists()
+            and (not projector or (folder / "response" / "response.json").exists())
             and all(completed_view(folder / "turntable", i) for i in range(len(options.turntable_angles_deg)))
             and completed_view(folder / "platform", 0) is not None)
 
@@ -236,8 +237,9 @@ def _capture(folder: Path, rig: Rig, operator: BoardOperator | None, options: Ca
                            "calibration at the terminal (TerminalOperator) or use a known calibration")
     log.info("calibration session in %s, operator: %s", folder, operator.describe())
     operator.use_board(options.board)
-    gray = gray_code_sequence(*projector_size)
-    white = _white_only(*projector_size)
+    # Without a projector (a laser rig) every view is one frame under the room's light.
+    white = _white_only(*(projector_size or (2, 2)))
+    gray = white if projector_size is None else gray_code_sequence(*projector_size)
     cam, proj, tt = rig.camera, rig.projector, rig.turntable
     settle = settle_frames(rig.calibration)     # the projector's measured latency, if known
     for i in range(options.hand_poses):
@@ -245,7 +247,7 @@ def _capture(folder: Path, rig: Rig, operator: BoardOperator | None, options: Ca
             operator.place_board(i)
             capture_view(folder / "poses", i, 0.0, camera=cam, projector=proj, turntable=None, sequence=gray,
                          settle_frames=settle)
-    if not (folder / "response" / "response.json").exists():
+    if proj is not None and not (folder / "response" / "response.json").exists():
         operator.place_board(0)
         _capture_response(folder / "response", rig, options.grey_levels, options.exposure_factors)
     standing = [i for i in range(len(options.turntable_angles_deg))
@@ -275,12 +277,17 @@ def _capture(folder: Path, rig: Rig, operator: BoardOperator | None, options: Ca
 
 
 def calibrate_folder(folder: Path, *, options: CalibrationSessionOptions,
-                     projector_size: tuple[int, int]) -> RigCalibration:
-    """Estimate every part from a session folder's frames (no devices needed)."""
+                     projector_size: tuple[int, int] | None) -> RigCalibration:
+    """Estimate every part from a session folder's frames (no devices needed; no projector: camera and axis)."""
     folder = Path(folder)
     board = parse_board(options.board)
     cam = calibrate_camera_from_poses(folder / "poses", board, options=options.camera)
     log.info("camera: rms %.3f px over %d views", cam.rms_px, len(cam.per_view_rms_px))
+    if projector_size is None:
+        axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, cam.camera,
+                                          board_thickness_m=options.board_thickness_m)
+        return RigCalibration(camera=cam.camera, camera_from_base=axis.camera_from_base, source="estimated",
+                              quality={"camera": cam.quality(), "turntable": axis.quality(), "board": options.board})
     proj = calibrate_projector_from_poses(folder / "poses", board, cam, projector_size, options=options.projector)
     log.info("projector: rms %.3f px, stereo rms %.3f px", proj.projector_rms_px, proj.stereo_rms_px)
     response, camera_gamma = fit_response_from_folder(folder / "response")

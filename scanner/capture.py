@@ -64,7 +64,7 @@ def view_dir(session: Path, index: int) -> Path:
 
 
 
-def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera, projector: Projector,
+def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera, projector: Projector | None,
                  turntable: Turntable | None, sequence: GrayCodeSequence,
                  settle_frames: int = 0) -> ViewRecord:
     """Rotate to ``angle_deg``, project every pattern of ``sequence`` and store each frame.
@@ -85,7 +85,8 @@ def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera,
     # the view's record is written only after every file is on disk.
     with ThreadPoolExecutor(1) as writer:
         for i, spec in enumerate(sequence.specs):
-            projector.show(sequence.image(i))
+            if projector is not None:           # None: frames under the room's light (a laser rig)
+                projector.show(sequence.image(i))
             t0 = time.perf_counter()
             for _ in range(settle_frames):
                 camera.capture()
@@ -107,7 +108,8 @@ def capture_view(session: Path, index: int, angle_deg: float, *, camera: Camera,
         records = [CapturedFrame(name, pattern, frame.sequence, frame.timestamp_s, job.result())
                    for name, pattern, frame, job in pending]
     t_write = time.perf_counter() - t_wait
-    projector.blank()
+    if projector is not None:
+        projector.blank()
     record = ViewRecord(index, float(angle_deg), records,
                         {"camera": t_camera, "write_wait": t_write, "total": time.perf_counter() - t_move})
     write_text_atomic(folder / "view.json", json.dumps(asdict(record), indent=1))

@@ -2,7 +2,9 @@
 
 Drives the rig's devices: measures the projector's latency, then runs a
 calibration session (:mod:`scanner.calibration_session`: board poses under
-Gray-code patterns, a grey-level ramp, the board on the turntable), prompting
+Gray-code patterns, a grey-level ramp, the board on the turntable; a rig
+without a projector, such as a Ciclop, gets camera and turntable axis from
+board poses under room light), prompting
 the person at the terminal to place the board (a simulated rig's own operator
 places it there), and optionally the laser planes. Every frame is on disk in
 ``--folder`` first; running the command again resumes the session.
@@ -21,7 +23,7 @@ NAME = "session"
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser("session", help="capture and calibrate camera, projector, latency, turntable (and lasers)",
+    p = sub.add_parser("session", help="capture and calibrate camera, projector, latency, turntable axis and lasers of a rig",
                        description=__doc__.split("\n\n")[1].replace("\n", " "))
     p.add_argument("--rig", required=True, type=Path, help="rig file (TOML) naming the devices")
     p.add_argument("--out", required=True, type=Path, help="rig calibration file to write (JSON)")
@@ -59,16 +61,15 @@ def run(args: argparse.Namespace) -> int:
     rig_file = load_rig_file(args.rig)
     rig = build_rig(dataclasses.replace(rig_file, calibration=None))   # what is being calibrated
     with rig:
-        if rig.projector is None or rig.turntable is None:
-            raise ScannerError(f"{args.rig} has no [projector] or no [turntable]: a calibration session needs both "
-                               f"(calibrate a laser-only rig with 'scanner calibrate camera' and 'scanner calibrate "
-                               f"laser')")
+        if rig.turntable is None:
+            raise ScannerError(f"{args.rig} has no [turntable]: a calibration session needs one (calibrate a "
+                               f"camera alone with 'scanner calibrate camera IMAGES...')")
         operator = getattr(rig, "operator", None) or TerminalOperator()
         if rig.calibration is None:       # a stand-in until the camera is calibrated: holds the latency only
             w, h = rig.camera.resolution
             rig.calibration = RigCalibration(CameraModel.from_fov(w, h, hfov_deg=60.0), source="placeholder")
         latency = None
-        if not args.no_latency:
+        if not args.no_latency and rig.projector is not None:
             print("measuring the projector's latency: the camera must see a surface the projector lights")
             latency = measure_latency(rig.camera, rig.projector)
             latency.store_in(rig.calibration)
@@ -87,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     calibration.save(args.out)
     cam, proj = calibration.camera, calibration.projector
     print(f"camera fx {cam.K[0, 0]:.2f} fy {cam.K[1, 1]:.2f} cx {cam.K[0, 2]:.2f} cy {cam.K[1, 2]:.2f} "
-          f"(RMS {cam.rms_px:.3f} px); projector fx {proj.K[0, 0]:.2f} (RMS {proj.rms_px:.3f} px)")
+          f"(RMS {cam.rms_px:.3f} px)" + ("" if proj is None else
+                                          f"; projector fx {proj.K[0, 0]:.2f} (RMS {proj.rms_px:.3f} px)"))
     axis = calibration.camera_from_base[:3, 2]
     print(f"turntable axis in the camera frame {np.round(axis, 4).tolist()}; "
           f"{len(calibration.laser_planes)} laser plane(s)")
