@@ -12,7 +12,7 @@ import importlib
 NAME = "calibrate"
 
 #: Calibration parts, in the order ``scanner calibrate --help`` lists them.
-PARTS = ["camera", "stereo", "laser", "projector", "turntable", "session"]
+PARTS = ["session", "camera", "projector", "turntable", "laser", "stereo"]
 
 
 def _modules() -> dict:
