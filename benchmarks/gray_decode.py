@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import emit_json, last_json_line, log, time_ms  # noqa: E402
+from _common import emit_json, last_json_line, log, time_ms
 
 CAMERA = (1280, 1024)      # width, height
 PROJECTOR = (1024, 768)    # width, height
@@ -280,6 +280,7 @@ def main(argv=None) -> int:
         return 0
 
     import cv2
+
     from scanner.graycode import decode_gray_code, gray_code_sequence
 
     runs = args.runs

@@ -53,7 +53,7 @@ class CameraModel:
 
     @classmethod
     def from_fov(cls, width: int, height: int, *, hfov_deg: float,
-                 dist: np.ndarray | None = None) -> "CameraModel":
+                 dist: np.ndarray | None = None) -> CameraModel:
         """A model with square pixels, centred principal point and the given horizontal field of view."""
         f = (width / 2.0) / np.tan(np.deg2rad(hfov_deg) / 2.0)
         k = np.array([[f, 0, (width - 1) / 2.0], [0, f, (height - 1) / 2.0], [0, 0, 1]])
@@ -147,7 +147,7 @@ class CameraModel:
             self._rays = rays
         return self._rays
 
-    def scaled(self, factor: float) -> "CameraModel":
+    def scaled(self, factor: float) -> CameraModel:
         """The same optics sampled at ``factor`` times the resolution."""
         w, h = int(round(self.width * factor)), int(round(self.height * factor))
         k = self.K.copy()
@@ -163,6 +163,6 @@ class CameraModel:
                 "dist": self.dist.tolist(), "rms_px": self.rms_px}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "CameraModel":
+    def from_dict(cls, d: dict) -> CameraModel:
         return cls(int(d["width"]), int(d["height"]), np.array(d["K"]), np.array(d.get("dist", [])),
                    d.get("rms_px"))

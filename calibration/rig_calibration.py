@@ -43,7 +43,7 @@ class LaserPlane:
                 "residual_mm": self.residual_mm}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "LaserPlane":
+    def from_dict(cls, d: dict) -> LaserPlane:
         n = np.asarray(d["normal"], dtype=float).reshape(3)
         return cls(n, float(d["distance_m"]), d.get("residual_mm"))
 
@@ -68,7 +68,7 @@ class StereoPair:
                 "F": None if self.F is None else np.asarray(self.F).tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "StereoPair":
+    def from_dict(cls, d: dict) -> StereoPair:
         return cls(CameraModel.from_dict(d["right"]), np.array(d["right_from_camera"], dtype=float),
                    None if d.get("E") is None else np.array(d["E"], dtype=float),
                    None if d.get("F") is None else np.array(d["F"], dtype=float))
@@ -137,7 +137,7 @@ class RigCalibration:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RigCalibration":
+    def from_dict(cls, d: dict) -> RigCalibration:
         if d.get("format") != "scanner-rig-calibration":
             raise ScannerError("not a rig calibration file (missing format 'scanner-rig-calibration')")
         if int(d.get("version", 0)) > FORMAT_VERSION:
@@ -163,7 +163,7 @@ class RigCalibration:
         write_text_atomic(Path(path), json.dumps(self.to_dict(), indent=2))
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "RigCalibration":
+    def load(cls, path: str | os.PathLike) -> RigCalibration:
         try:
             d = json.loads(Path(path).read_text())
         except FileNotFoundError:

@@ -26,7 +26,7 @@ class Device:
     def is_open(self) -> bool:
         return self._is_open
 
-    def open(self) -> "Device":
+    def open(self) -> Device:
         if not self._is_open:
             log.debug("opening %s", self.name)
             self._open()

@@ -58,7 +58,7 @@ class Rig:
         return [d for d in (self.camera, *self.cameras.values(), self.projector, self.turntable, self.laser)
                 if d is not None]
 
-    def __enter__(self) -> "Rig":
+    def __enter__(self) -> Rig:
         self._stack = contextlib.ExitStack()
         try:
             for d in self.devices():

@@ -97,11 +97,10 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarr
     lines += [f"property float {name}" for name, _ in fields]
     lines += [f"element face {len(t)}", "property list uchar int vertex_indices", "end_header"]
     header = ("\n".join(lines) + "\n").encode("ascii")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            f.write(header)
-            f.write(vert.tobytes())
-            f.write(face.tobytes())
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(header)
+        f.write(vert.tobytes())
+        f.write(face.tobytes())
 
 
 _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",

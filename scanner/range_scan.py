@@ -65,7 +65,7 @@ class RangeScan:
         """(H, W) z coordinate in the sensor frame; 0 where invalid."""
         return np.where(self.valid, self.points[..., 2], 0.0).astype(np.float32)
 
-    def masked(self, keep: np.ndarray) -> "RangeScan":
+    def masked(self, keep: np.ndarray) -> RangeScan:
         """A copy keeping only pixels where ``keep`` (H, W) is True."""
         valid = self.valid & keep
         pts = np.where(valid[..., None], self.points, np.nan).astype(np.float32)
@@ -73,7 +73,7 @@ class RangeScan:
                          np.where(valid[..., None], self.normals, 0).astype(np.float32),
                          self.camera, self.turntable_from_camera.copy(), self.angle_deg)
 
-    def with_pose(self, turntable_from_camera: np.ndarray) -> "RangeScan":
+    def with_pose(self, turntable_from_camera: np.ndarray) -> RangeScan:
         return RangeScan(self.points, self.valid, self.confidence, self.normals, self.camera,
                          np.asarray(turntable_from_camera, dtype=float), self.angle_deg)
 
@@ -95,7 +95,7 @@ class RangeScan:
                      turntable_from_camera=self.turntable_from_camera, angle_deg=np.array(self.angle_deg))
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "RangeScan":
+    def load(cls, path: str | os.PathLike) -> RangeScan:
         try:
             with np.load(Path(path)) as z:
                 cam = CameraModel(int(z["camera_size"][0]), int(z["camera_size"][1]), z["camera_K"],

@@ -81,14 +81,21 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple, Sequence
+from typing import Literal, NamedTuple
 
 import numpy as np
 import open3d as o3d
 
 from calibration import frames
-from scanner.pairwise_icp import Estimation, PairwiseAlignment, RobustKernel, align_pair, downsample_scan
+from scanner.pairwise_icp import (
+    Estimation,
+    PairwiseAlignment,
+    RobustKernel,
+    align_pair,
+    downsample_scan,
+)
 from scanner.range_scan import RangeScan
 
 _log = logging.getLogger(__name__)

@@ -7,9 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.rig_calibration import RigCalibration
 from calibration.errors import ScannerError
-from scanner.graycode import GrayCodeDecoding, GrayCodeSequence, GrayDecodeOptions, decode_gray_code
+from calibration.rig_calibration import RigCalibration
+from scanner.graycode import (
+    GrayCodeDecoding,
+    GrayCodeSequence,
+    GrayDecodeOptions,
+    decode_gray_code,
+)
 from scanner.range_scan import RangeScan
 from scanner.scan_plan import turntable_from_camera
 from scanner.stripe_subpixel import refine_stripes

@@ -133,7 +133,7 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
     description = {
         "backend": "sim",
         "object": "builtin vase" if object_path is None else str(object_path),
-        "object_triangles": int(len(triangles)),
+        "object_triangles": len(triangles),
         "seed": int(seed),
         "camera": f"{renderer.camera.width}x{renderer.camera.height}",
         "projector": f"{config.projector_width}x{config.projector_height}",

@@ -135,7 +135,7 @@ class SimRigConfig:
         if albedo.shape not in ((), (3,)) or not ((albedo >= 0) & (albedo <= 1)).all():
             raise ValueError(f"object_albedo must be in [0, 1], one value or r,g,b; got {self.object_albedo!r}")
 
-    def scaled(self, camera_width: int) -> "SimRigConfig":
+    def scaled(self, camera_width: int) -> SimRigConfig:
         """The same rig with the camera rendered ``camera_width`` pixels wide (same optics)."""
         return dataclasses.replace(self, camera_scale=camera_width / self.camera_width)
 

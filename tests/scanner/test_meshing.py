@@ -4,7 +4,13 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from scanner.meshing import boundary_loops, clean_mesh, fill_holes, mesh_stats, remove_small_components
+from scanner.meshing import (
+    boundary_loops,
+    clean_mesh,
+    fill_holes,
+    mesh_stats,
+    remove_small_components,
+)
 
 RADIUS_M = 0.05
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests_sim_helpers import WHITE
 
 from calibration import frames
 from drivers.errors import DeviceError, DeviceNotOpenError, DeviceTimeoutError
 from drivers.registry import open_rig
 from sim.errors import SimConfigError
-from tests_sim_helpers import WHITE
 
 
 def test_devices_refuse_use_outside_with(rig):
@@ -84,9 +84,8 @@ def test_home_moves_the_reported_zero_not_the_platform(make_rig):
 
 
 def test_moving_with_the_motor_off_is_an_error(rig):
-    with rig:
-        with pytest.raises(DeviceError, match="motor is off"):
-            rig.turntable.rotate_to(10.0)
+    with rig, pytest.raises(DeviceError, match="motor is off"):
+        rig.turntable.rotate_to(10.0)
 
 
 def test_virtual_clock_timestamps_and_move_durations(make_rig):

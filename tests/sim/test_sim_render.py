@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import open3d as o3d
 import pytest
+from tests_sim_helpers import BLACK, WHITE, capture, linear
 
 from calibration import frames
 from sim.rig_config import SimRigConfig
-from tests_sim_helpers import BLACK, WHITE, capture, linear
 
 # ``tests_sim_helpers`` is this directory's helpers module (see conftest.py).
 
