@@ -160,3 +160,21 @@ def test_rig_file_objects_are_frozen():
     rig = parse(SIM_RIG)
     with pytest.raises(dataclasses.FrozenInstanceError):
         rig.camera = None
+
+
+@pytest.mark.parametrize("name, drivers", [
+    ("ciclop.toml", {"camera": "OpenCVCamera", "turntable": "BoardTurntable", "laser": "BoardLaser"}),
+    ("fabscan.toml", {"camera": "OpenCVCamera", "turntable": "BoardTurntable", "laser": "BoardLaser"}),
+    ("camera-projector.toml", {"camera": "OpenCVCamera", "projector": "WindowProjector",
+                               "turntable": "BoardTurntable"}),
+    ("oak-d-pro.toml", {"camera": "OakCamera", "projector": "WindowProjector", "turntable": "BoardTurntable"}),
+])
+def test_real_hardware_examples_build_their_drivers(name, drivers):
+    """Each example's settings are accepted by its drivers' constructors (nothing is opened, no hardware)."""
+    rig_file = load_rig_file(EXAMPLES / name)
+    rig = build_rig(dataclasses.replace(rig_file, calibration=None))     # its calibration file is the user's
+    for role, cls in drivers.items():
+        assert type(getattr(rig, role)).__name__ == cls
+    assert not any(d.is_open for d in rig.devices())
+    if rig.laser is not None:                        # turntable and lasers share one serial board
+        assert rig.laser.board is rig.turntable.board
