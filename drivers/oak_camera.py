@@ -84,6 +84,15 @@ def set_ir(device, *, dot_projector: float, flood_light: float) -> None:
                                   f"firmware, or set it to 0")
 
 
+def shut_down(device, pipeline) -> None:
+    """Switch the IR emitters off, stop the pipeline and close the device (even if one step fails)."""
+    try:
+        set_ir(device, dot_projector=0.0, flood_light=0.0)
+        pipeline.stop()
+    finally:
+        device.close()
+
+
 def wait_messages(dai, queue, pipeline, name: str, timeout_s: float):
     """Messages from ``queue`` (polled) until the deadline; a stopped pipeline means a lost device."""
     lost = (RuntimeError, getattr(getattr(dai, "MessageQueue", None), "QueueException", RuntimeError))
@@ -172,11 +181,7 @@ class OakCamera(Camera):
 
     def _close(self) -> None:
         if self._device is not None:
-            try:
-                set_ir(self._device, dot_projector=0.0, flood_light=0.0)
-                self._pipeline.stop()
-            finally:
-                self._device.close()
+            shut_down(self._device, self._pipeline)
         self._device = self._pipeline = self._queue = self._control = None
 
     def _resolution(self) -> tuple[int, int]:

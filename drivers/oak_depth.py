@@ -21,6 +21,7 @@ from drivers.oak_camera import (
     import_depthai,
     open_oak,
     set_ir,
+    shut_down,
     wait_messages,
 )
 
@@ -103,11 +104,7 @@ class OakStereoDepth(Device):
 
     def _close(self) -> None:
         if self._device is not None:
-            try:
-                set_ir(self._device, dot_projector=0.0, flood_light=0.0)
-                self._pipeline.stop()
-            finally:
-                self._device.close()
+            shut_down(self._device, self._pipeline)
         self._device = self._pipeline = self._queue = None
 
     def capture_depth(self, *, timeout_s: float = 5.0) -> DepthFrame:
