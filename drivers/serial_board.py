@@ -110,12 +110,11 @@ class SerialBoard(Device):
         raise NotImplementedError
 
 
-class BoardTurntable(Turntable):
-    """The turntable of a :class:`SerialBoard`; opening it connects to the board."""
+class _BoardView:
+    """What a board's turntable and lasers share: opening one connects to the board (reference counted);
+    closing it switches its device off if the board still answers, else only forgets the state."""
 
-    def __init__(self, board: SerialBoard, *, name: str) -> None:
-        super().__init__(name)
-        self.board = board
+    board: SerialBoard
 
     def _open(self) -> None:
         self.board._acquire()
@@ -125,9 +124,23 @@ class BoardTurntable(Turntable):
             if self.board._can_talk():
                 super()._close()
             else:
-                self._motor_on = False
+                self._forget()
         finally:
             self.board._release()
+
+    def _forget(self) -> None:
+        raise NotImplementedError
+
+
+class BoardTurntable(_BoardView, Turntable):
+    """The turntable of a :class:`SerialBoard`; opening it connects to the board."""
+
+    def __init__(self, board: SerialBoard, *, name: str) -> None:
+        super().__init__(name)
+        self.board = board
+
+    def _forget(self) -> None:
+        self._motor_on = False
 
     def _position_deg(self) -> float:
         return self.board._position_deg()
@@ -142,24 +155,15 @@ class BoardTurntable(Turntable):
         self.board._motor(enabled)
 
 
-class BoardLaser(LineLaser):
+class BoardLaser(_BoardView, LineLaser):
     """The line lasers of a :class:`SerialBoard`; opening them connects to the board."""
 
     def __init__(self, board: SerialBoard, *, name: str, count: int) -> None:
         super().__init__(name, count=count)
         self.board = board
 
-    def _open(self) -> None:
-        self.board._acquire()
-
-    def _close(self) -> None:
-        try:
-            if self.board._can_talk():
-                super()._close()
-            else:
-                self._on = [False] * self.count
-        finally:
-            self.board._release()
+    def _forget(self) -> None:
+        self._on = [False] * self.count
 
     def _set_laser(self, index: int, on: bool) -> None:
         self.board._laser(index, on)
