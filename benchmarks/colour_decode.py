@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit_json, log, time_ms
 
 from drivers.registry import open_rig
-from scanner.colour_stripes import colour_stripe_sequence, decode_colour_stripes
+from scanner.decoding.colour.decode import colour_stripe_sequence, decode_colour_stripes
 
 
 def _views(colour: str, angles: list[float], stripe_px: int, width: int):

@@ -5,12 +5,12 @@ Scene: the simulated rig (``drivers.registry.open_rig("sim")``), its default
 turntable angle 0. The same view is captured with each method's sequence:
 
 * ``gray_integer``: Gray code with inverses (42 frames), integer projector pixels;
-* ``gray_subpixel``: the same frames, stripe edges refined (``scanner.stripe_subpixel``);
+* ``gray_subpixel``: the same frames, stripe edges refined (``scanner.decoding.stripe_subpixel``);
 * ``phase_gray``: 8-step phase shifting, period 8 px, complementary Gray-code unwrapping (50 frames);
 * ``phase_temporal``: 8-step phase, period 8 px, multi-frequency (4-step coarse levels) unwrapping (34 frames);
 * ``opencv_sinusoidal`` (peer process, OpenCV contrib): ``SinusoidalPattern`` with its own
   three PSP patterns (period 8 px: 128 periods), ``computePhaseMap`` + ``unwrapPhaseMap``;
-  and ``ours_three_step``: :func:`scanner.phase_decode.wrapped_phase` on the very same 3 frames.
+  and ``ours_three_step``: :func:`scanner.decoding.phase_decode.wrapped_phase` on the very same 3 frames.
 
 Per method: decode time (median of ``--runs`` after a warm-up), the per-pixel
 projector-coordinate error against the simulator's truth (column = the axis
@@ -18,7 +18,7 @@ across the baseline that carries depth, and the larger of column and row
 errors), the fraction wrong by more than one projector pixel (judged where the
 pixel centre sees a surface), the fraction of lit object and platform pixels
 decoded, and the surface error: each method's coordinates are triangulated
-with the rig calibration (:func:`scanner.triangulation.triangulate`), moved
+with the rig calibration (:func:`scanner.geometry.triangulation.triangulate`), moved
 into the object frame with the true pose and compared with the true mesh
 (object pixels only), as a median in metres and as a fraction of the object's
 bounding-box diagonal.
@@ -38,7 +38,7 @@ scene (``*_flat``: fringes of period 8 px, slightly curved, over the whole
 frame, random albedo, noise), where its assumptions hold.
 
 ``--robustness`` instead decodes the hard-surface cases of
-``tests/scanner/test_robust_decoding.py`` at the chosen camera width: per case
+``tests/scanner/decoding/test_robust_decoding.py`` at the chosen camera width: per case
 and decoder (both rejecting saturated and mixed pixels), the pixels kept
 relative to the easy scene and the fraction wrong by more than one projector
 pixel.
@@ -145,8 +145,8 @@ def _pixel_stats(px, py, valid, truth_xy, truth_lit) -> dict:
 
 def _surface_stats(px, py, calibration, turntable_from_camera, object_mask, vertices, triangles) -> dict:
     from calibration import frames as fr
-    from scanner.evaluation import distances_to_mesh
-    from scanner.triangulation import triangulate
+    from scanner.demo.evaluation import distances_to_mesh
+    from scanner.geometry.triangulation import triangulate
 
     scan = triangulate(calibration.camera, calibration.projector, calibration.camera_from_projector,
                        np.asarray(px, np.float32), np.asarray(py, np.float32))
@@ -192,10 +192,10 @@ ROBUSTNESS_CASES = {
 
 def _robustness(width: int, seed: int, cases: list[str] | None = None) -> dict:
     from drivers.registry import open_rig
-    from scanner.graycode import GrayDecodeOptions, decode_gray_code, gray_code_sequence
-    from scanner.phase_decode import PhaseDecodeOptions, decode_phase_shift
-    from scanner.phase_shift import phase_shift_sequence
-    from scanner.robust_decoding import merge_exposures
+    from scanner.decoding.graycode import GrayDecodeOptions, decode_gray_code, gray_code_sequence
+    from scanner.decoding.phase_decode import PhaseDecodeOptions, decode_phase_shift
+    from scanner.decoding.phase_shift import phase_shift_sequence
+    from scanner.decoding.robust import merge_exposures
 
     gray_options = GrayDecodeOptions(saturation_level=250, min_neighbour_modulation_fraction=0.5)
     phase_options = PhaseDecodeOptions(min_neighbour_modulation_fraction=0.5)
@@ -279,10 +279,10 @@ def main(argv=None) -> int:
 
     from calibration import frames as fr
     from drivers.registry import open_rig
-    from scanner.graycode import decode_gray_code, gray_code_sequence
-    from scanner.phase_decode import decode_phase_shift, wrapped_phase
-    from scanner.phase_shift import phase_shift_sequence
-    from scanner.stripe_subpixel import refine_stripes
+    from scanner.decoding.graycode import decode_gray_code, gray_code_sequence
+    from scanner.decoding.phase_decode import decode_phase_shift, wrapped_phase
+    from scanner.decoding.phase_shift import phase_shift_sequence
+    from scanner.decoding.stripe_subpixel import refine_stripes
 
     result: dict = {"camera_width": args.camera_width, "runs": args.runs, "methods": {},
                     "numpy_version": np.__version__, "opencv_version": cv2.__version__,

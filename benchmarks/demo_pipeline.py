@@ -33,7 +33,7 @@ def main() -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep the demo output in this folder")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    from scanner.demo import DemoOptions, run_demo
+    from scanner.demo.run import DemoOptions, run_demo
 
     with tempfile.TemporaryDirectory() as tmp:
         out = args.keep or Path(tmp) / "demo"

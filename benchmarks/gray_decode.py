@@ -281,7 +281,7 @@ def main(argv=None) -> int:
 
     import cv2
 
-    from scanner.graycode import decode_gray_code, gray_code_sequence
+    from scanner.decoding.graycode import decode_gray_code, gray_code_sequence
 
     runs = args.runs
     opencv_runs = args.opencv_runs or runs

@@ -4,7 +4,7 @@
    1280x1024 (built-in vase, laser 0); the time of ``laser_signal`` +
    ``find_stripe`` (with the working-volume mask) per frame, for both sub-pixel
    methods, plus the ray-plane triangulation of the stripe, median of ``--runs``.
-2. Scan: :func:`scanner.demo.run_demo` with the laser method, ``--views`` stations at
+2. Scan: :func:`scanner.demo.run.run_demo` with the laser method, ``--views`` stations at
    ``--camera-width`` (the true calibration, laser planes included), scored against the
    ground truth: the mesh's median error relative to the bounding-box diagonal
    (target <= 0.1 %), and the range-scan points' median distance to the truth.
@@ -32,18 +32,18 @@ from _common import log, rounded, time_ms
 
 
 def _extract(on, off, allowed, options):
-    from scanner.laser_stripe import find_stripe, laser_signal
+    from scanner.decoding.laser_stripe import find_stripe, laser_signal
 
     return find_stripe(laser_signal(on, off), allowed=allowed, options=options)
 
 
 def stripe_benchmark(runs: int) -> dict:
     from drivers.registry import open_rig
-    from scanner.laser_scan import allowed_pixels
-    from scanner.laser_stripe import StripeOptions
-    from scanner.laser_triangulation import triangulate_pixels
-    from scanner.working_volume import WorkingVolume
-    from sim.laser_sheet import true_laser_planes
+    from scanner.decoding.laser_stripe import StripeOptions
+    from scanner.geometry.laser_triangulation import triangulate_pixels
+    from scanner.geometry.working_volume import WorkingVolume
+    from scanner.views.laser_sectors import allowed_pixels
+    from sim.render.laser_sheets import true_laser_planes
 
     rig = open_rig("sim", camera_width=1280)
     plane = true_laser_planes(rig.laser.source.world.config, rig.laser.config)[0]
@@ -71,10 +71,10 @@ def stripe_benchmark(runs: int) -> dict:
 
 
 def scan_benchmark(views: int, camera_width: int, keep: Path | None) -> dict:
-    from scanner.demo import DemoOptions, run_demo
-    from scanner.evaluation import distances_to_mesh
-    from scanner.ply import read_ply
-    from scanner.range_scan import RangeScan
+    from scanner.demo.evaluation import distances_to_mesh
+    from scanner.demo.run import DemoOptions, run_demo
+    from scanner.geometry.range_scan import RangeScan
+    from scanner.io.ply import read_ply
 
     with tempfile.TemporaryDirectory() as tmp:
         top = keep or Path(tmp) / "laser"

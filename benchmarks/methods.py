@@ -1,6 +1,6 @@
 """Benchmark: every scan method on the same simulated scene, decode time and accuracy side by side.
 
-Runs :func:`scanner.demo.run_demo` with ``methods=("gray", "phase", "colour",
+Runs :func:`scanner.demo.run.run_demo` with ``methods=("gray", "phase", "colour",
 "laser")`` on one simulated rig (built-in vase, by default multi-coloured so
 the colour method has its hard case; the same frames' geometry for all), and
 prints one JSON object last: per method the frames per stop, the stops, the
@@ -39,7 +39,7 @@ def main() -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep the output in this folder")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    from scanner.demo import DemoOptions, run_demo
+    from scanner.demo.run import DemoOptions, run_demo
 
     rig_options = {} if args.grey_object else {"object_colour": "patches"}
     rows = {}

@@ -11,13 +11,30 @@ a CLAHE-equalised copy. ChArUco boards go through ``aruco.ArucoDetector`` (marke
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import cv2
 import numpy as np
 
-if TYPE_CHECKING:
-    from calibration.boards import CharucoBoard
+#: Fewest ChArUco corners a detection must have (and they must not be collinear).
+MIN_CHARUCO_CORNERS = 6
+
+
+class CharucoBoard(Protocol):
+    """What the ChArUco detector needs of a board (:class:`calibration.boards.CharucoBoard` has it).
+
+    A protocol rather than an import keeps the arrow one way: ``boards`` uses the detectors,
+    the detectors do not import ``boards``.
+    """
+
+    squares_x: int
+    squares_y: int
+    legacy: bool | None
+
+    def cv_board(self, *, legacy: bool | None = None) -> cv2.aruco.CharucoBoard: ...
+
+    def corner_points(self) -> np.ndarray: ...
+
 
 log = logging.getLogger(__name__)
 
@@ -128,8 +145,6 @@ def detect_charuco(grey: np.ndarray, board: CharucoBoard) -> tuple[np.ndarray, n
     None (the current layout's corners are returned) and callers settle the layout over many
     views. Otherwise ``layout`` is True for the legacy layout, False for the current one.
     """
-    from calibration.boards import MIN_CHARUCO_CORNERS
-
     total = len(board.corner_points())
     markers = _markers(grey, board)
     results: dict[bool, tuple[np.ndarray, np.ndarray]] = {}

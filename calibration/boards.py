@@ -35,14 +35,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from calibration.board_detection import detect_charuco, detect_checkerboard
 from calibration.errors import ScannerError
 
 #: Largest acceptable mean edge width (px, 10%..90% rise) of a checkerboard view; OpenCV's
 #: documentation of ``estimateChessboardSharpness`` calls views below ~3 px sharp.
 SHARPNESS_LIMIT_PX = 3.0
-
-#: Fewest ChArUco corners a detection must have (and they must not be collinear).
-MIN_CHARUCO_CORNERS = 6
 
 _SPEC_HELP = ("give a board as 'checkerboard:COLSxROWS:SQUARE_M' (inner corners, e.g. checkerboard:8x6:0.04) "
               "or 'charuco:SQUARESXxSQUARESY:SQUARE_M:MARKER_M:DICT' "
@@ -153,8 +151,6 @@ class CheckerBoard(_BoardBase):
 
     def detect(self, image: np.ndarray) -> BoardDetection | None:
         """Find all inner corners (sub-pixel) or return None."""
-        from calibration.board_detection import detect_checkerboard
-
         corners = detect_checkerboard(_grey(image), self.pattern_size)
         if corners is None:
             return None
@@ -229,8 +225,6 @@ class CharucoBoard(_BoardBase):
 
     def detect(self, image: np.ndarray) -> BoardDetection | None:
         """Find ChArUco corners (a partial board is fine) or return None."""
-        from calibration.board_detection import detect_charuco
-
         found = detect_charuco(_grey(image), self)
         if found is None:
             return None

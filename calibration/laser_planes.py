@@ -2,7 +2,7 @@
 
 For each view the board's pose comes from its detected corners (``cv2.solvePnP``
 with the calibrated camera); the laser stripe's pixels on the board (found by
-the caller: the stripe finder lives in :mod:`scanner.laser_stripe`) are
+the caller: the stripe finder lives in :mod:`scanner.decoding.laser_stripe`) are
 back-projected along their undistorted camera rays onto the board's plane
 ``z = 0``, giving camera-frame points on the laser sheet. With the board at
 several poses those points span the plane; it is fitted robustly (RANSAC on

@@ -10,7 +10,7 @@ frame has been handed to the video driver or compositor. The projector shows
 it a refresh period or more later (the compositor, the projector's own frame
 processing), and a camera frame exposed in between still sees the old
 pattern. That delay, counted in camera frames, is measured by
-:func:`scanner.projector_latency.measure_latency` and stored in the rig
+:func:`scanner.rig_calibration.projector_latency.measure_latency` and stored in the rig
 calibration as ``projector_latency_frames``; capture discards that many frames
 after each pattern.
 

@@ -51,7 +51,7 @@ class Rig:
     ground_truth: GroundTruth | None = None
     description: dict = field(default_factory=dict)
     cameras: dict[str, Camera] = field(default_factory=dict)
-    #: Who places the calibration board (``scanner.calibration_session.BoardOperator``); None: nobody.
+    #: Who places the calibration board (``scanner.rig_calibration.session.BoardOperator``); None: nobody.
     operator: object | None = None
 
     def devices(self) -> list:

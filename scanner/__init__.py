@@ -1,8 +1,22 @@
-"""Reconstruction: decoding, triangulation, range scans, registration, fusion, meshing, sessions and the CLI.
+"""Reconstruction, from captured frames to a metric mesh, laid out as the stages data flows through.
 
-This package sits on top: it imports :mod:`calibration` and the device
-interfaces of :mod:`drivers`, never :mod:`sim` (simulated devices are found by
-name through :mod:`drivers.registry`).
+Lowest first (each may import only those below it; checked by the import-linter contracts in
+``pyproject.toml``):
+
+=================================  ==============================================================
+``decoding`` / ``io``              projected codes and their decoders / PNG, PLY and preview files
+``geometry``                       triangulation, range scans, normals, the working volume
+``registration`` / ``fusion``      ICP and pose graphs / TSDF fusion and mesh clean-up
+``views`` / ``merge``              one view's frames to a range scan / scans to poses and a mesh
+``methods``                        scan methods as plug-ins: what to capture, how to process it
+``sessions`` / ``rig_calibration`` scan sessions on disk / calibrating a whole rig
+``demo``                           the simulated rig end to end, with a report against the truth
+``commands``, ``cli``              the ``scanner`` command line
+=================================  ==============================================================
+
+This package sits on top: it imports :mod:`calibration` and the device interfaces of
+:mod:`drivers`, never :mod:`sim` (simulated devices are found by name through
+:mod:`drivers.registry`).
 """
 
 __version__ = "0.1.0"

@@ -1,6 +1,6 @@
 """A simulated operator for calibration sessions: moves the simulated board where a person would.
 
-It implements the operator protocol of :mod:`scanner.calibration_session`: hand-held poses in
+It implements the operator protocol of :mod:`scanner.rig_calibration.session`: hand-held poses in
 front of the camera and projector (the board tilted 15..45 deg about varied axes, at varied
 distances, its centre spread over the view, all seeded), the board standing on the platform
 (leaning back a little, facing the camera) for the turntable-axis views, and lying flat on
@@ -16,7 +16,7 @@ import open3d as o3d
 from calibration import frames
 from calibration.boards import parse_board
 from drivers.rig import Rig
-from sim.world import World
+from sim.world.scene import World
 
 #: Texture resolution of the simulated print (texels per metre): ~0.25 mm texels.
 PIXELS_PER_M = 4000.0
@@ -24,7 +24,7 @@ MARGIN_SQUARES = 1.0
 
 
 class SimBoardOperator:
-    """Moves the board of a simulated :class:`~sim.world.World`.
+    """Moves the board of a simulated :class:`~sim.world.scene.World`.
 
     Parameters
     ----------

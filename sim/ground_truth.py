@@ -13,9 +13,9 @@ import numpy as np
 
 from calibration import frames
 from calibration.rig_calibration import LaserPlane, RigCalibration
-from sim.render import Renderer
-from sim.turntable import SimTurntable
-from sim.world import World
+from sim.devices.turntable import SimTurntable
+from sim.render.renderer import Renderer
+from sim.world.scene import World
 
 
 class SimGroundTruth:

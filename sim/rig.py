@@ -8,19 +8,19 @@ import os
 
 from drivers.rig import Rig
 from sim.calibration_operator import attach_operator
-from sim.camera import SimCamera
 from sim.clock import VirtualClock
+from sim.devices.camera import SimCamera
+from sim.devices.laser import SimLineLaser
+from sim.devices.projector import SimProjector
+from sim.devices.turntable import SimTurntable
 from sim.errors import SimConfigError
 from sim.ground_truth import SimGroundTruth
-from sim.laser import SimLineLaser
-from sim.laser_sheet import true_laser_planes
-from sim.objects import builtin_object
-from sim.placement import load_object_mesh, place_object
-from sim.projector import SimProjector
-from sim.render import Renderer
+from sim.render.laser_sheets import true_laser_planes
+from sim.render.renderer import Renderer
 from sim.rig_config import SimRigConfig
-from sim.turntable import SimTurntable
-from sim.world import World
+from sim.world.objects import builtin_object
+from sim.world.placement import load_object_mesh, place_object
+from sim.world.scene import World
 
 log = logging.getLogger(__name__)
 

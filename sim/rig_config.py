@@ -25,10 +25,10 @@ headroom).
 
 Surfaces and effects: ``object_albedo`` is grey or an ``(r, g, b)`` triple,
 ``object_colour="patches"`` gives the object a procedural texture of colour
-patches ``object_patch_mm`` across (:func:`sim.materials.colour_patches`);
+patches ``object_patch_mm`` across (:func:`sim.world.materials.colour_patches`);
 ``object_specular``/``object_shininess`` (Blinn-Phong lobe),
 ``object_subsurface_mm`` and ``interreflection``/``interreflection_radius_mm``
-are the hard-surface effects of :mod:`sim.light_transport`, all off by
+are the hard-surface effects of :mod:`sim.render.light_transport`, all off by
 default and free when off. ``camera_colour`` makes the camera RGB (frames
 (H, W, 3) in R, G, B order), with ``colour_crosstalk`` between channels.
 ``stereo`` adds a second camera of the same model ``stereo_baseline_m`` to the
@@ -85,7 +85,7 @@ class SimRigConfig:
     ambient: float = 0.03
     object_albedo: float | tuple[float, float, float] = 0.75
     platform_albedo: float = 0.35
-    # Hard-surface effects on the object (see sim.light_transport); all off by default.
+    # Hard-surface effects on the object (see sim.render.light_transport); all off by default.
     object_specular: float = 0.0
     object_shininess: float = 40.0
     object_subsurface_mm: float = 0.0

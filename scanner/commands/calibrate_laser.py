@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
     from calibration.laser_planes import LaserPlaneOptions
     from scanner.commands.calibrate_camera import expand_images
-    from scanner.laser_calibration_session import (
+    from scanner.rig_calibration.laser_session import (
         LaserCalibrationOptions,
         calibrate_laser_images,
     )

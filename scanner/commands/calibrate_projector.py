@@ -11,11 +11,11 @@ from scanner.commands.args import image_size
 NAME = "projector"
 
 _LAYOUT = """\
-FOLDER layout (as `scanner demo` and scanner.calibration_session write it):
+FOLDER layout (as `scanner demo` and scanner.rig_calibration.session write it):
   FOLDER/poses/frames/view_NNN/   one board pose each: the Gray-code sequence for the
                                   projector (white, black, then column and row bits each with
                                   its inverse, most significant first), files NNN_<pattern>.png
-                                  and a view.json listing them (scanner.capture layout)
+                                  and a view.json listing them (scanner.rig_calibration.view_capture layout)
   FOLDER/response/                optional: level_LLL.png (uniform grey LLL), exposure_*.png
                                   and response.json, for the projector's response (gamma)
 The camera is calibrated from the poses' white frames unless --calibration gives one."""
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from calibration.boards import parse_board
     from calibration.projector_calibration import ProjectorCalibrationOptions
     from calibration.rig_calibration import RigCalibration
-    from scanner.calibration_frames import (
+    from scanner.rig_calibration.from_frames import (
         calibrate_camera_from_poses,
         calibrate_projector_from_poses,
         fit_response_from_folder,

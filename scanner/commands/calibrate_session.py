@@ -1,7 +1,7 @@
 """``scanner calibrate session --rig RIG.toml``: capture and estimate a whole rig's calibration.
 
 Drives the rig's devices: measures the projector's latency, then runs a
-calibration session (:mod:`scanner.calibration_session`: board poses under
+calibration session (:mod:`scanner.rig_calibration.session`: board poses under
 Gray-code patterns, a grey-level ramp, the board on the turntable; a rig
 without a projector, such as a Ciclop, gets camera and turntable axis from
 board poses under room light), prompting
@@ -42,18 +42,18 @@ def run(args: argparse.Namespace) -> int:
 
     from calibration.camera_model import CameraModel
     from calibration.rig_calibration import RigCalibration
-    from scanner.calibration_session import (
-        CalibrationSessionOptions,
-        TerminalOperator,
-        run_calibration_session,
-    )
-    from scanner.laser_calibration_session import (
+    from scanner.rig_calibration.laser_session import (
         calibrate_laser_folder,
         capture_laser_calibration,
         with_laser_planes,
     )
-    from scanner.projector_latency import measure_latency
-    from scanner.rig_file import build_rig, load_rig_file
+    from scanner.rig_calibration.projector_latency import measure_latency
+    from scanner.rig_calibration.session import (
+        CalibrationSessionOptions,
+        TerminalOperator,
+        run_calibration_session,
+    )
+    from scanner.sessions.rig_file import build_rig, load_rig_file
 
     if args.out.exists() and args.out.is_dir():
         raise ScannerError(f"--out {args.out} is a folder; give the calibration file's name, e.g. rig.json")

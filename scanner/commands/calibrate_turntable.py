@@ -10,12 +10,12 @@ from calibration.errors import ScannerError
 NAME = "turntable"
 
 _LAYOUT = """\
-FOLDER layout (as `scanner demo` and scanner.calibration_session write it):
+FOLDER layout (as `scanner demo` and scanner.rig_calibration.session write it):
   FOLDER/turntable/frames/view_NNN/  the board standing on the platform, facing the camera, at
                                      one turntable angle each (3 or more, spanning 30 deg or
                                      more, e.g. -60..60): an image NNN_white.png and a view.json
                                      with "angle_deg" (the turntable's reported angle) and its
-                                     "frames" (scanner.capture layout)
+                                     "frames" (scanner.rig_calibration.view_capture layout)
   FOLDER/platform/frames/view_000/   optional: the board lying flat on the platform, print up
                                      (gives the platform surface; else the lowest corner seen)"""
 
@@ -38,7 +38,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from calibration.boards import parse_board
     from calibration.rig_calibration import RigCalibration
-    from scanner.calibration_frames import fit_turntable_from_folders
+    from scanner.rig_calibration.from_frames import fit_turntable_from_folders
 
     if not (args.folder / "turntable").is_dir():
         raise ScannerError(f"{args.folder} has no turntable/ folder; see `scanner calibrate turntable --help`")

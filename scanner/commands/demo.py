@@ -59,7 +59,7 @@ def _f(value, fmt: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from scanner.demo import DemoOptions, run_demo
+    from scanner.demo.run import DemoOptions, run_demo
 
     if args.views is not None and args.views > 3600:
         raise ScannerError(f"--views must be at most 3600, got {args.views}")

@@ -35,8 +35,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from scanner.session import Session
-    from scanner.session_reconstruct import default_options, reconstruct_session
+    from scanner.sessions.folder import Session
+    from scanner.sessions.reconstruct import default_options, reconstruct_session
 
     session = Session(args.session)
     calibration = None

@@ -44,8 +44,8 @@ def _resume_command(session: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from drivers.errors import DeviceError
-    from scanner.scan_session import resume_scan, start_scan
-    from scanner.session_capture import CaptureFault
+    from scanner.sessions.capture import CaptureFault
+    from scanner.sessions.start import resume_scan, start_scan
 
     if args.rig is not None and args.out is None:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(summary.skipped)} already)")
     if args.no_reconstruct:
         return 0
-    from scanner.session_reconstruct import reconstruct_session
+    from scanner.sessions.reconstruct import reconstruct_session
 
     try:
         result = reconstruct_session(outcome.session, progress=progress)

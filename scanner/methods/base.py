@@ -1,6 +1,6 @@
 """What a scan method is: it decides what to capture, and turns captured frames into range scans.
 
-A session captures generically (:mod:`scanner.session_capture`): it moves the
+A session captures generically (:mod:`scanner.sessions.capture`): it moves the
 turntable to each :class:`Station`, and there takes each :class:`FrameSpec`
 (a projector pattern, laser states, an exposure). The method says which
 stations and frames there are (:meth:`ScanMethod.stations`), draws its
@@ -29,8 +29,8 @@ import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.range_scan import RangeScan
-from scanner.working_volume import WorkingVolume
+from scanner.geometry.range_scan import RangeScan
+from scanner.geometry.working_volume import WorkingVolume
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ class StationFrames:
 
 
 class SessionReader(Protocol):
-    """Read access to a captured session (implemented by :class:`scanner.session.Session`)."""
+    """Read access to a captured session (implemented by :class:`scanner.sessions.folder.Session`)."""
 
     @property
     def projector_size(self) -> tuple[int, int] | None:

@@ -1,4 +1,4 @@
-"""The one-shot colour-stripe method: a single RGB frame per view (:mod:`scanner.colour_stripes`).
+"""The one-shot colour-stripe method: a single RGB frame per view (:mod:`scanner.decoding.colour.decode`).
 
 Only projector columns are coded, so points are triangulated against the
 projector's column planes. Colour cameras are needed (frames are stored in
@@ -17,13 +17,17 @@ import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.colour_stripes import (
+from scanner.decoding.colour.decode import (
     ColourDecodeOptions,
     ColourStripeDecoding,
     ColourStripeSequence,
     colour_stripe_sequence,
     decode_colour_stripes,
 )
+from scanner.geometry.range_scan import RangeScan
+from scanner.geometry.triangulation import TriangulationOptions, triangulate
+from scanner.geometry.turntable_pose import turntable_from_camera
+from scanner.geometry.working_volume import WorkingVolume
 from scanner.methods.base import (
     DeviceNeeds,
     FrameSpec,
@@ -33,10 +37,6 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
-from scanner.range_scan import RangeScan
-from scanner.scan_plan import turntable_from_camera
-from scanner.triangulation import TriangulationOptions, triangulate
-from scanner.working_volume import WorkingVolume
 
 PATTERN = "colour_stripes"
 
@@ -57,7 +57,7 @@ class ColourOptions:
     passes : int
         Dynamic-programming passes (more recover more stripes that occlusions put out of order).
     edge_threshold, min_score : float
-        Decoder thresholds (:class:`scanner.colour_stripes.ColourDecodeOptions`).
+        Decoder thresholds (:class:`scanner.decoding.colour.decode.ColourDecodeOptions`).
     min_confidence : float
         Decoded pixels whose matches scored less are not triangulated. Their columns are less
         accurate (on the simulated multi-coloured vase at 1280x1024, median error 0.2 projector

@@ -1,6 +1,6 @@
 """The Gray-code structured-light method: one station per view, every pattern at each.
 
-It wraps :func:`scanner.structured_light.process_view` unchanged, so a
+It wraps :func:`scanner.views.gray.process_view` unchanged, so a
 session reconstructs exactly as the demo does. With several exposures
 (``[scan] exposures_s``) every pattern is taken at each; each exposure is
 decoded on its own and, per pixel, the exposure with the highest confidence
@@ -19,8 +19,10 @@ import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.graycode import GrayCodeSequence, GrayDecodeOptions, gray_code_sequence
-from scanner.image_io import to_grey
+from scanner.decoding.graycode import GrayCodeSequence, GrayDecodeOptions, gray_code_sequence
+from scanner.geometry.range_scan import RangeScan
+from scanner.geometry.working_volume import WorkingVolume
+from scanner.io.images import to_grey
 from scanner.methods.base import (
     DeviceNeeds,
     FrameSpec,
@@ -30,9 +32,7 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
-from scanner.range_scan import RangeScan
-from scanner.structured_light import ViewOptions, process_view
-from scanner.working_volume import WorkingVolume
+from scanner.views.gray import ViewOptions, process_view
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +48,7 @@ class GrayOptions:
     subpixel : bool
         Refine stripe boundaries to sub-pixel precision.
     min_modulation, min_bit_contrast, min_bit_contrast_fraction : float
-        The decoder's thresholds (:class:`scanner.graycode.GrayDecodeOptions`).
+        The decoder's thresholds (:class:`scanner.decoding.graycode.GrayDecodeOptions`).
     """
 
     rows: bool = True
@@ -73,7 +73,7 @@ def _frame_name(pattern: str, exposure: int | None) -> str:
 
 
 class GrayCodeMethod(ScanMethod):
-    """Binary-reflected Gray code with inverse patterns (:mod:`scanner.graycode`)."""
+    """Binary-reflected Gray code with inverse patterns (:mod:`scanner.decoding.graycode`)."""
 
     name = "gray"
     Options = GrayOptions

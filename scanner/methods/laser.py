@@ -1,10 +1,10 @@
 """The laser-line method: a laser-off and one laser-on frame per laser at every turntable station.
 
-Each station's stripes (:mod:`scanner.laser_stripe`, on laser-on minus laser-off)
-are triangulated on the calibrated laser planes (:mod:`scanner.laser_triangulation`),
+Each station's stripes (:mod:`scanner.decoding.laser_stripe`, on laser-on minus laser-off)
+are triangulated on the calibrated laser planes (:mod:`scanner.geometry.laser_triangulation`),
 restricted to pixels whose plane point lies in the working volume, moved into
 the turntable frame with the station's reported angle, and grouped into
-``sectors`` organised range scans (:mod:`scanner.laser_scan`), which the
+``sectors`` organised range scans (:mod:`scanner.views.laser_sectors`), which the
 ordinary registration and fusion take unchanged. Laser scans want many
 stations (e.g. ``views = 320``, 1.125 degrees a step, as Ciclop/Horus scan).
 """
@@ -20,13 +20,8 @@ import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.laser_scan import (
-    LaserScanOptions,
-    accumulate_sectors,
-    allowed_pixels,
-    station_points,
-)
-from scanner.laser_stripe import StripeOptions, find_stripe, laser_signal
+from scanner.decoding.laser_stripe import StripeOptions, find_stripe, laser_signal
+from scanner.geometry.working_volume import WorkingVolume
 from scanner.methods.base import (
     DeviceNeeds,
     FrameSpec,
@@ -36,7 +31,12 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
-from scanner.working_volume import WorkingVolume
+from scanner.views.laser_sectors import (
+    LaserScanOptions,
+    accumulate_sectors,
+    allowed_pixels,
+    station_points,
+)
 
 log = logging.getLogger(__name__)
 
@@ -50,12 +50,12 @@ class LaserOptions:
     lasers : int
         How many lasers (0..lasers-1) are captured (a capture option).
     sectors : int
-        Range scans per revolution (:class:`scanner.laser_scan.LaserScanOptions`).
+        Range scans per revolution (:class:`scanner.views.laser_sectors.LaserScanOptions`).
     stripe_method : {"centroid", "gaussian"}
     min_snr : float
     secondary_fraction : float
     max_width_px : float
-        Stripe finder settings (:class:`scanner.laser_stripe.StripeOptions`).
+        Stripe finder settings (:class:`scanner.decoding.laser_stripe.StripeOptions`).
     min_angle_deg : float
         Smallest angle between a camera ray and a laser plane that is triangulated.
     """

@@ -1,17 +1,17 @@
 """The phase-shifting structured-light method: one station per view, every pattern at each.
 
-Patterns and decoding are :mod:`scanner.phase_shift` and
-:mod:`scanner.phase_decode`; each station becomes a range scan through
-:func:`scanner.phase_view.process_phase_view`. With several exposures
+Patterns and decoding are :mod:`scanner.decoding.phase_shift` and
+:mod:`scanner.decoding.phase_decode`; each station becomes a range scan through
+:func:`scanner.views.phase.process_phase_view`. With several exposures
 (``[scan] exposures_s``) the whole sequence is taken at each (frame names end
 in ``_e<exposure in microseconds>us``) and merged per pixel by
-:func:`scanner.robust_decoding.merge_exposures`: the longest exposure that
+:func:`scanner.decoding.robust.merge_exposures`: the longest exposure that
 does not saturate, so dark surfaces get the long exposure and highlights the
 short one; pixels saturated at every exposure are dropped.
 
 The projector response is pre-distorted into the patterns from the
 ``projector_gamma`` option (patterns are drawn before any calibration is at
-hand; :func:`scanner.scan_session.start_scan` sets it from the rig's
+hand; :func:`scanner.sessions.start.start_scan` sets it from the rig's
 calibrated ``RigCalibration.projector_gamma`` when the rig file does not). A calibration whose
 gamma differs is reported when reconstructing.
 """
@@ -29,7 +29,11 @@ import numpy as np
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.image_io import to_grey
+from scanner.decoding.phase_decode import PhaseDecodeOptions
+from scanner.decoding.phase_shift import PhaseShiftSequence, phase_shift_sequence
+from scanner.decoding.robust import merge_exposures
+from scanner.geometry.working_volume import WorkingVolume
+from scanner.io.images import to_grey
 from scanner.methods.base import (
     DeviceNeeds,
     FrameSpec,
@@ -39,11 +43,7 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
-from scanner.phase_decode import PhaseDecodeOptions
-from scanner.phase_shift import PhaseShiftSequence, phase_shift_sequence
-from scanner.phase_view import PhaseViewOptions, process_phase_view
-from scanner.robust_decoding import merge_exposures
-from scanner.working_volume import WorkingVolume
+from scanner.views.phase import PhaseViewOptions, process_phase_view
 
 log = logging.getLogger(__name__)
 _EXPOSURE = re.compile(r"_e(\d+)us$")
@@ -58,9 +58,9 @@ class PhaseOptions:
     unwrapping : {"gray", "temporal"}
         Complementary Gray code or multi-frequency (a capture option).
     steps, period_px, rows, coarse_steps, ratio, projector_gamma
-        The sequence (capture options; see :func:`scanner.phase_shift.phase_shift_sequence`).
+        The sequence (capture options; see :func:`scanner.decoding.phase_shift.phase_shift_sequence`).
     min_modulation, min_modulation_fraction, saturation_level, camera_gamma, min_neighbour_modulation_fraction
-        The decoder's settings (:class:`scanner.phase_decode.PhaseDecodeOptions`). The
+        The decoder's settings (:class:`scanner.decoding.phase_decode.PhaseDecodeOptions`). The
         mixed-pixel filter is on (0.5) here: it removes most wrong decodes on shadow and
         depth edges for a few per cent of the pixels (fewer at higher resolution).
     """

@@ -1,6 +1,6 @@
 """The physical turntable an emulated board drives: motor angle in, the world's true angle out.
 
-The same mechanical model as :mod:`sim.turntable`: the platform's true angle is
+The same mechanical model as :mod:`sim.devices.turntable`: the platform's true angle is
 
     true = motor + backlash + error
 
@@ -20,13 +20,13 @@ import logging
 
 import numpy as np
 
-from sim.world import World
+from sim.world.scene import World
 
 log = logging.getLogger(__name__)
 
 
 class Platform:
-    """A turntable platform, optionally rotating a :class:`~sim.world.World`.
+    """A turntable platform, optionally rotating a :class:`~sim.world.scene.World`.
 
     Parameters
     ----------

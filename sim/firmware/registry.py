@@ -1,7 +1,7 @@
 """Named simulated boards: which world and clock a ``sim-horus://NAME`` port drives.
 
 ``register_world(name, world, clock)`` binds a name to a simulated
-:class:`~sim.world.World`; every port opened under that name (URL or pty)
+:class:`~sim.world.scene.World`; every port opened under that name (URL or pty)
 gets a freshly booted firmware driving the same physical :class:`Platform`
 (an Arduino reboots when its port opens; the platform does not move). An
 unregistered name gets a free-standing platform with its own clock, kept for
@@ -21,7 +21,7 @@ from sim.firmware.fabscan import FabScanFirmware
 from sim.firmware.faults import FaultInjector, FaultPlan
 from sim.firmware.horus import HorusFirmware
 from sim.firmware.platform import Platform
-from sim.world import World
+from sim.world.scene import World
 
 FIRMWARES = {"horus": HorusFirmware, "fabscan": FabScanFirmware}
 

@@ -5,11 +5,11 @@ import json
 import cv2
 import numpy as np
 import pytest
-from synth import board_poses, render_board
 
 from calibration.boards import CharucoBoard, CheckerBoard, board_sharpness, parse_board
 from calibration.camera_model import CameraModel
 from calibration.errors import ScannerError
+from tests.calibration.synth import board_poses, render_board
 
 CAM = CameraModel(640, 480, [[600, 0, 318], [0, 602, 243], [0, 0, 1]], [-0.2, 0.05, 0.0005, -0.0003, 0])
 

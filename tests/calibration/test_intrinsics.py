@@ -1,20 +1,20 @@
 """Camera intrinsics: recovered truth on synthetic views, rejected views, bad inputs, and real photographs."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from synth import board_poses, render_board
 
 from calibration.boards import parse_board
 from calibration.camera_model import CameraModel
 from calibration.errors import ScannerError
 from calibration.intrinsics import calibrate_camera
+from tests.calibration.synth import board_poses, render_board
+from tests.paths import SHARED_DATA
 
 CAM = CameraModel(640, 480, [[600, 0, 318], [0, 602, 243], [0, 0, 1]], [-0.25, 0.08, 0.001, -0.0005, 0.0])
 CHECKER = parse_board("checkerboard:9x6:0.03")
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+DATA = SHARED_DATA
 REAL = DATA / "laser" / "desktop_turntable"
 
 

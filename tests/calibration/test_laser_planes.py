@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -15,8 +13,9 @@ from calibration.laser_planes import (
     plane_from_coefficients,
 )
 from calibration.rig_calibration import LaserPlane
+from tests.paths import SHARED_DATA
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "laser" / "desktop_turntable"
+DATA = SHARED_DATA / "laser" / "desktop_turntable"
 
 
 def test_ransac_fit_recovers_a_plane_through_outliers():
@@ -52,13 +51,13 @@ def test_plane_from_coefficients_convention():
 
 def test_simulated_rig_planes_match_the_truth(tmp_path):
     from drivers.registry import open_rig
-    from scanner.laser_calibration_session import (
+    from scanner.rig_calibration.laser_session import (
         LaserCalibrationOptions,
         calibrate_laser_folder,
         capture_laser_calibration,
     )
     from sim.calibration_operator import attach_operator
-    from sim.laser_sheet import true_laser_planes
+    from sim.render.laser_sheets import true_laser_planes
 
     rig = open_rig("sim", camera_width=480)
     world = rig.laser.source.world
@@ -85,7 +84,7 @@ def test_real_laser_calib_images_give_a_consistent_plane():
     from calibration.boards import parse_board
     from calibration.laser_planes import points_on_board
     from calibration.opencv_storage import read_opencv
-    from scanner.laser_calibration_session import (
+    from scanner.rig_calibration.laser_session import (
         LaserCalibrationOptions,
         calibrate_laser_images,
         extract_view,

@@ -1,6 +1,5 @@
 """OpenCV FileStorage import/export: other tools' key names, a real file, round trips, clear errors."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -11,8 +10,9 @@ from calibration.errors import ScannerError
 from calibration.frames import make_transform, rotation_about_axis
 from calibration.opencv_storage import read_opencv, write_opencv
 from calibration.rig_calibration import RigCalibration, StereoPair
+from tests.paths import SHARED_DATA
 
-STORED = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "laser" / "desktop_turntable"
+STORED = (SHARED_DATA / "laser" / "desktop_turntable"
           / "stored_calib" / "calibration4.yaml")
 K = np.array([[800.0, 0, 320.5], [0, 805.0, 241.0], [0, 0, 1]])
 

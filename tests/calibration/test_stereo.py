@@ -1,11 +1,9 @@
 """Stereo pairs: R and T recovered from a synthetic pair; the real ChArUco pairs calibrate plausibly."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from synth import board_poses, render_board
 
 from calibration.boards import parse_board
 from calibration.camera_model import CameraModel
@@ -13,12 +11,14 @@ from calibration.errors import ScannerError
 from calibration.frames import make_transform, rotation_about_axis, rotation_angle_deg
 from calibration.rig_calibration import RigCalibration
 from calibration.stereo import calibrate_stereo, rectify
+from tests.calibration.synth import board_poses, render_board
+from tests.paths import SHARED_DATA
 
 LEFT = CameraModel(640, 480, [[600, 0, 318], [0, 602, 243], [0, 0, 1]], [-0.2, 0.05, 0, 0, 0])
 RIGHT = CameraModel(640, 480, [[610, 0, 325], [0, 611, 238], [0, 0, 1]], [-0.15, 0.03, 0, 0, 0])
 RIGHT_FROM_LEFT = make_transform(rotation_about_axis([0.1, 1, 0.05], np.deg2rad(-4)), [-0.08, 0.002, 0.003])
 BOARD = parse_board("charuco:9x7:0.03:0.022:DICT_5X5_100")
-REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "calibration" / "charuco_stereo_flir"
+REAL = SHARED_DATA / "calibration" / "charuco_stereo_flir"
 
 
 def _pair_views(count=5):

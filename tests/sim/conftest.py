@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
 from sim.rig import open_simulated_rig
-
-sys.path.insert(0, str(Path(__file__).parent))   # for tests_sim_helpers
 
 
 @pytest.fixture

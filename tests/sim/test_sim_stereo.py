@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from tests_sim_helpers import WHITE, capture
 
 from calibration import frames
+from tests.sim.helpers import WHITE, capture
 
 
 def test_stereo_rig_has_a_right_camera_and_a_true_stereo_calibration(make_rig):

@@ -1,0 +1,374 @@
+"""Binary-reflected Gray-code structured light: patterns and a vectorised decoder.
+
+The sequence is a white and a black frame, then for the projector's columns
+(and rows) one pattern per bit, most significant first, each followed by its
+inverse. A camera pixel's bit is read by comparing the pattern with its inverse,
+which cancels albedo, ambient light and the projector's response without any
+global threshold.
+
+The decoder is written here rather than taken from OpenCV contrib
+(``cv2.structured_light.GrayCodePattern``): that one returns no per-pixel
+quality, its one-camera decoding is a per-pixel ``getProjPixel`` call (about
+6.5 s for a 1280x1024 camera from Python; its C++ stereo ``decode`` costs
+about 0.57 s a view), while this one takes about 21 ms (measured by
+``benchmarks/gray_decode.py``, 2.8x the time of merely copying the frames).
+It works a bit plane at a time on strips of rows that stay in the CPU cache,
+in two threads: per bit a comparison, an absolute difference and a few
+running minima and maxima, with the Gray-to-binary conversion done once at
+the end as a parallel prefix XOR.
+
+Global illumination (interreflections, room light scattered by the object)
+adds light that follows a low-frequency pattern and can flip its wide
+stripes. The sequence can instead use *XOR codes* (Gupta et al., "Structured
+light 3D scanning in the presence of global illumination", CVPR 2011): every
+bit above a base bit is projected XORed with the base bit's stripes, so all
+patterns are high-frequency and the global light is about equal under a
+pattern and its inverse; the decoder XORs the base bit back. Of the usual
+remedies this one fits this decoder best: the same frame count, the same
+pattern/inverse comparisons and sub-pixel edges (the edge of every bit is
+still an edge of its XOR pattern), one extra XOR per pixel. Micro phase
+shifting would need its own decoder, and high-frequency direct/global
+separation extra frames per view.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from calibration.errors import ScannerError
+from scanner.decoding.robust import mixed_pixel_mask
+
+
+@dataclass(frozen=True)
+class PatternSpec:
+    """What one pattern of a sequence encodes."""
+
+    name: str          # e.g. "white", "col_bit3", "col_bit3_inv"
+    axis: str | None   # "col", "row", or None for white/black
+    bit: int           # bit index, 0 = least significant (-1 for white/black)
+    inverted: bool
+
+
+@dataclass(eq=False)
+class GrayCodeSequence:
+    """The patterns of a Gray-code sequence for one projector.
+
+    Attributes
+    ----------
+    width, height : int
+        Projector resolution.
+    specs : list of PatternSpec
+        One entry a pattern, in projection order.
+    xor_base_bit : int or None
+        XOR codes: bits above this one are projected XORed with it (see the
+        module docstring); None for the plain Gray code.
+    """
+
+    width: int
+    height: int
+    specs: list[PatternSpec]
+    xor_base_bit: int | None = None
+
+    @property
+    def column_bits(self) -> int:
+        return bits_for(self.width)
+
+    @property
+    def row_bits(self) -> int:
+        return bits_for(self.height) if any(s.axis == "row" for s in self.specs) else 0
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def image(self, index: int) -> np.ndarray:
+        """The (height, width) uint8 image of pattern ``index``."""
+        s = self.specs[index]
+        if s.axis is None:
+            return np.full((self.height, self.width), 255 if s.name == "white" else 0, np.uint8)
+        n = self.width if s.axis == "col" else self.height
+        idx = np.arange(n)
+        code = idx ^ (idx >> 1)
+        bit = (code >> s.bit) & 1
+        if self.xor_base_bit is not None and s.bit > self.xor_base_bit:
+            bit ^= (code >> self.xor_base_bit) & 1
+        line = bit.astype(bool) ^ s.inverted
+        line = np.where(line, 255, 0).astype(np.uint8)
+        if s.axis == "col":
+            return np.broadcast_to(line[None, :], (self.height, self.width)).copy()
+        return np.broadcast_to(line[:, None], (self.height, self.width)).copy()
+
+    def images(self) -> list[np.ndarray]:
+        return [self.image(i) for i in range(len(self))]
+
+
+def bits_for(n: int) -> int:
+    """Number of bits needed to code ``n`` stripes."""
+    return max(1, math.ceil(math.log2(n)))
+
+
+def gray_code_sequence(width: int, height: int, *, rows: bool = True,
+                       xor_base_bit: int | None = None) -> GrayCodeSequence:
+    """The Gray-code sequence for a ``width`` x ``height`` projector.
+
+    Parameters
+    ----------
+    width, height : int
+        Projector resolution in pixels.
+    rows : bool
+        Also code the projector rows (needed to triangulate with lens
+        distortion and for least-squares intersection).
+    xor_base_bit : int or None
+        Project XOR codes with this base bit (bit ``b``'s stripes are
+        ``2 ** (b + 1)`` pixels wide; choose the base's at least a few camera
+        pixels wide); None for the plain Gray code.
+    """
+    if width < 2 or height < 2:
+        raise ValueError(f"projector resolution must be at least 2x2, got {width}x{height}")
+    coded = [bits_for(width)] + ([bits_for(height)] if rows else [])
+    if xor_base_bit is not None and not 0 <= xor_base_bit < min(coded) - 1:
+        raise ValueError(f"xor_base_bit must be a bit below the most significant one, got {xor_base_bit}")
+    specs = [PatternSpec("white", None, -1, False), PatternSpec("black", None, -1, False)]
+    axes = [("col", width)] + ([("row", height)] if rows else [])
+    for axis, n in axes:
+        for bit in reversed(range(bits_for(n))):
+            specs.append(PatternSpec(f"{axis}_bit{bit}", axis, bit, False))
+            specs.append(PatternSpec(f"{axis}_bit{bit}_inv", axis, bit, True))
+    return GrayCodeSequence(width, height, specs, xor_base_bit)
+
+
+@dataclass(eq=False)
+class GrayCodeDecoding:
+    """Per-pixel result of decoding a Gray-code capture.
+
+    Attributes
+    ----------
+    column, row : (H, W) int16
+        Decoded projector column / row index; -1 where invalid.
+    column_valid, row_valid : (H, W) bool
+    lit : (H, W) bool
+        The projector's white frame is clearly brighter than its black frame
+        (not in shadow, not background).
+    modulation : (H, W) array of the frames' dtype
+        ``white - black`` in grey levels.
+    column_contrast, row_contrast : (H, W) array of the frames' dtype
+        The second weakest bit's ``|pattern - inverse|`` (the weakest bit is
+        the one changing at a nearby stripe boundary).
+    """
+
+    column: np.ndarray
+    row: np.ndarray
+    column_valid: np.ndarray
+    row_valid: np.ndarray
+    lit: np.ndarray
+    modulation: np.ndarray
+    column_contrast: np.ndarray
+    row_contrast: np.ndarray
+
+    def _margin(self, contrast: np.ndarray) -> np.ndarray:
+        m = self.modulation.astype(np.float32)
+        return np.minimum(np.divide(contrast, m, out=np.zeros_like(m), where=m > 0), 1.0)
+
+    @property
+    def column_margin(self) -> np.ndarray:
+        """(H, W) float32 in [0, 1]: column contrast over modulation, a per-pixel decoding confidence."""
+        return self._margin(self.column_contrast)
+
+    @property
+    def row_margin(self) -> np.ndarray:
+        """(H, W) float32 in [0, 1]: row contrast over modulation."""
+        return self._margin(self.row_contrast)
+
+
+@dataclass(frozen=True)
+class GrayDecodeOptions:
+    """Thresholds of the decoder, in grey levels of 8-bit images.
+
+    For uint16 frames they are scaled to the frames' bit depth, taken from the
+    white frame: 10-, 12- and 14-bit sensors deliver values up to 1023, 4095
+    or 16383 in 16-bit images.
+
+    Attributes
+    ----------
+    min_modulation : float
+        ``white - black`` below this marks a pixel unlit (shadow, background).
+    min_bit_contrast : float
+        Bits whose ``|pattern - inverse|`` is below this are weak; a pixel with
+        two weak bits is invalid (one is allowed, next to a stripe boundary).
+    min_bit_contrast_fraction : float
+        ... or below this fraction of the pixel's modulation.
+    saturation_level : float or None
+        Pixels whose white frame reaches this are invalid (clipped readings
+        misplace stripe edges; a specular highlight's blur spills light that
+        does not belong to the pixel). None keeps them. Not applied to float32
+        frames (merged exposures carry their own saturation mask).
+    min_neighbour_modulation_fraction : float or None
+        Pixels whose modulation is below this fraction of the largest in their
+        3x3 neighbourhood are invalid: mixed pixels on shadow and depth edges
+        (:func:`scanner.decoding.robust.mixed_pixel_mask`). None keeps them.
+    """
+
+    min_modulation: float = 12.0
+    min_bit_contrast: float = 3.0
+    min_bit_contrast_fraction: float = 0.08
+    saturation_level: float | None = None
+    min_neighbour_modulation_fraction: float | None = None
+
+
+def _threshold_scale(white: np.ndarray, dtype) -> float:
+    """Factor from 8-bit grey levels to the frames' levels (uint16: by the white frame's bit depth)."""
+    if dtype != np.uint16:
+        return 1.0
+    top = float(np.percentile(np.asarray(white)[::4, ::4], 99.9))
+    bits = next((b for b in (10, 12, 14) if top < (1 << b)), 16)
+    return ((1 << bits) - 1) / 255.0
+
+
+def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSequence, *,
+                     options: GrayDecodeOptions = GrayDecodeOptions()) -> GrayCodeDecoding:
+    """Decode camera frames of a Gray-code sequence into projector coordinates.
+
+    Parameters
+    ----------
+    frames : (N, H, W) array or list of (H, W) arrays
+        Grey uint8 or uint16 camera images, one per pattern of ``sequence``, in
+        its order; or float32 images in grey levels of 8-bit images (e.g. merged
+        exposures, :func:`scanner.decoding.robust.merge_exposures`).
+    sequence : GrayCodeSequence
+    options : GrayDecodeOptions
+
+    Returns
+    -------
+    GrayCodeDecoding
+
+    Raises
+    ------
+    ScannerError
+        If the number, shape or type of the frames does not fit the sequence.
+    """
+    if len(frames) != len(sequence):
+        raise ScannerError(f"Gray-code decoding needs {len(sequence)} frames for this projector, "
+                           f"got {len(frames)}; capture the whole sequence")
+    first = np.asarray(frames[0])
+    if first.ndim != 2 or first.dtype not in (np.uint8, np.uint16, np.float32):
+        raise ScannerError(f"Gray-code frames must be grey uint8, uint16 or float32 images, got {first.dtype} "
+                           f"of shape {first.shape}; convert colour frames to grey first")
+    shape, dtype = first.shape, first.dtype
+    for f in frames:
+        if f.shape != shape or f.dtype != dtype:
+            raise ScannerError("Gray-code frames differ in size or type; all must come from one camera")
+    scale = _threshold_scale(frames[[spec.name for spec in sequence.specs].index("white")], dtype)
+    by_name = {s.name: i for i, s in enumerate(sequence.specs)}
+    axes = []
+    for axis, n in (("col", sequence.width), ("row", sequence.height)):
+        bits = sorted((s for s in sequence.specs if s.axis == axis and not s.inverted), key=lambda s: -s.bit)
+        axes.append((axis, n, [(by_name[s.name], by_name[s.name + "_inv"]) for s in bits]))
+    h, w = shape
+    res = GrayCodeDecoding(
+        column=np.empty(shape, np.int16), row=np.full(shape, -1, np.int16),
+        column_valid=np.empty(shape, bool), row_valid=np.zeros(shape, bool), lit=np.empty(shape, bool),
+        modulation=np.empty(shape, dtype), column_contrast=np.empty(shape, dtype),
+        row_contrast=np.zeros(shape, dtype))
+    frames = [np.asarray(f) for f in frames]
+    white, black = by_name["white"], by_name["black"]
+
+    def strip(r0: int) -> None:
+        rows = slice(r0, min(r0 + _STRIP_ROWS, h))
+        _decode_rows([f[rows] for f in frames], white, black, axes, options, scale, res, rows,
+                     sequence.xor_base_bit)
+
+    starts = range(0, h, _STRIP_ROWS)
+    if len(starts) > 1 and _WORKERS > 1:
+        with ThreadPoolExecutor(_WORKERS) as pool:
+            list(pool.map(strip, starts))
+    else:
+        for r0 in starts:
+            strip(r0)
+    if options.min_neighbour_modulation_fraction is not None:
+        mixed = ~mixed_pixel_mask(frames[white], frames[black], fraction=options.min_neighbour_modulation_fraction)
+        for coord, valid in ((res.column, res.column_valid), (res.row, res.row_valid)):
+            valid[mixed] = False
+            coord[mixed] = -1
+    return res
+
+
+# Strips of rows keep every intermediate image in the CPU cache; the OpenCV and numpy calls
+# release the GIL, so strips run in parallel threads.
+_STRIP_ROWS = 256
+_WORKERS = min(2, os.cpu_count() or 1)
+# A pixel whose darker reading of some bit's pattern/inverse pair lies more than this
+# fraction of the modulation above black gets light that does not follow the pattern.
+_OFF_TOLERANCE = 0.85
+
+
+def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, options: GrayDecodeOptions,
+                 scale: float, res: GrayCodeDecoding, rows: slice, xor_base_bit: int | None = None) -> None:
+    """Decode one strip of rows into ``res`` (see :func:`decode_gray_code`)."""
+    white, black = frames[white_i], frames[black_i]
+    dtype = white.dtype
+    shape = white.shape
+    modulation = cv2.subtract(white, black)  # saturating
+    lit = cv2.compare(modulation, options.min_modulation * scale, cv2.CMP_GE)  # 0/255 masks below
+    if options.saturation_level is not None and dtype.kind == "u":
+        cv2.min(lit, cv2.compare(white, options.saturation_level * scale, cv2.CMP_LT), dst=lit)
+    # Per-pixel bit threshold: max(absolute, fraction of modulation).
+    thr = np.maximum(cv2.multiply(modulation, options.min_bit_contrast_fraction),
+                     dtype.type(math.ceil(options.min_bit_contrast * scale)))
+    # A pattern and its inverse light a pixel in turn: the darker of the two readings stays near
+    # the black frame, and rises to at most ~0.75 of the modulation above it for a half-lit pixel
+    # next to a stripe edge (0.5 linear through a gamma-2.2 camera: 0.73). More means light that
+    # does not follow the pattern (interreflection, subsurface scattering, motion).
+    off_max = cv2.add(black, cv2.multiply(modulation, _OFF_TOLERANCE))
+    res.lit[rows] = lit > 0
+    res.modulation[rows] = modulation
+    top = np.iinfo(dtype).max if dtype.kind == "u" else np.finfo(dtype).max
+    for axis, n, pairs in axes:
+        if not pairs:
+            continue
+        nbits = len(pairs)
+        # The Gray code is gathered in bytes (same-type uint8 additions are the fast path):
+        # bit b goes to byte b // 8, and each byte's bits arrive most significant first.
+        code_bytes = [np.zeros(shape, np.uint8) for _ in range((nbits + 7) // 8)]
+        weakest = np.full(shape, top, dtype)    # smallest |pattern - inverse| over the bits
+        second = np.full(shape, top, dtype)     # second smallest
+        off = np.zeros(shape, dtype)            # brightest "off" reading over the bits
+        for k, (pos_i, neg_i) in enumerate(pairs):    # most significant bit first
+            pos, neg = frames[pos_i], frames[neg_i]
+            byte = code_bytes[(nbits - 1 - k) // 8]
+            np.add(byte, byte, out=byte)
+            np.add(byte, np.greater(pos, neg).view(np.uint8), out=byte)
+            contrast = cv2.absdiff(pos, neg)
+            cv2.min(second, cv2.max(weakest, contrast), dst=second)
+            cv2.min(weakest, contrast, dst=weakest)
+            cv2.max(off, cv2.min(pos, neg), dst=off)
+        gray = code_bytes[0].astype(np.uint16 if nbits <= 16 else np.uint32)
+        for i, b in enumerate(code_bytes[1:], start=1):
+            gray |= b.astype(gray.dtype) << (8 * i)
+        if xor_base_bit is not None:
+            # XOR codes: bits above the base were projected XORed with it.
+            above = ((1 << nbits) - 1) & ~((1 << (xor_base_bit + 1)) - 1)
+            gray ^= ((gray >> xor_base_bit) & 1) * gray.dtype.type(above)
+        # Gray to binary: b = g ^ (g >> 1) ^ (g >> 2) ^ ..., as a parallel prefix.
+        shift = 1
+        while shift < nbits:
+            gray ^= gray >> shift
+            shift *= 2
+        # One weak bit is allowed: next to a stripe boundary exactly one Gray bit is ambiguous, and
+        # either reading is the right column or its neighbour (the sub-pixel stage then uses that
+        # bit's zero crossing). Two weak bits mean the code cannot be trusted.
+        ok = cv2.min(lit, cv2.compare(second, thr, cv2.CMP_GE))
+        cv2.min(ok, cv2.compare(off, off_max, cv2.CMP_LE), dst=ok)
+        if n < (1 << nbits):
+            cv2.min(ok, cv2.compare(gray, n, cv2.CMP_LT), dst=ok)
+        valid = ok > 0
+        coord = gray.view(np.int16) if gray.dtype == np.uint16 else gray.astype(np.int16)
+        coord[~valid] = -1
+        if axis == "col":
+            res.column[rows], res.column_valid[rows], res.column_contrast[rows] = coord, valid, second
+        else:
+            res.row[rows], res.row_valid[rows], res.row_contrast[rows] = coord, valid, second

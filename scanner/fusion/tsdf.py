@@ -1,0 +1,218 @@
+"""Volumetric fusion of range scans into a truncated signed distance field (TSDF).
+
+The method is Curless & Levoy (1996), "A volumetric method for building
+complex models from range images": every voxel near a measured surface keeps
+a weighted running average of its signed distance to the surface seen by each
+view, and the fused surface is the zero level set, extracted by marching cubes.
+Each pixel's weight is the scan's per-pixel ``confidence``, so uncertain
+measurements move the average less than good ones.
+
+Why the integration is written here rather than calling Open3D's
+----------------------------------------------------------------
+Open3D's ``VoxelBlockGrid.integrate`` takes a depth image and a pinhole
+intrinsic matrix: it has no per-pixel weight (every pixel counts 1) and it
+ignores lens distortion, which for a calibrated scanner camera would bend the
+fused surface by up to several pixels' worth of depth at the image edges. (The
+legacy ``ScalableTSDFVolume`` of Open3D 0.20 integrates nothing at all.) So we
+use the ``VoxelBlockGrid`` only as sparse storage and for mesh extraction, and
+do the projective update ourselves in numpy, following Open3D's own
+"integrate_custom" example: voxel centres are moved into the camera frame and
+projected with :meth:`CameraModel.project`, which applies the calibrated
+distortion exactly, so no undistorted depth image is ever resampled.
+
+Signed distances are projective: ``sdf = depth(pixel) - z(voxel)`` along the
+optical axis (positive in front of the surface, i.e. in free space), with the
+depth of the nearest pixel. They are stored divided by the truncation distance,
+in [-1, 1], as Open3D's extraction expects.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+from scipy import ndimage
+
+from calibration import frames
+from calibration.errors import ScannerError
+from scanner.geometry.range_scan import RangeScan
+
+_BLOCK_RESOLUTION = 8  # voxels per block edge (Open3D's usual value)
+_DENSE_GRID_LIMIT = 50_000_000  # cells; above this the block set is found by np.unique
+
+
+def _transform(a_from_b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Rigid transform of (N, 3) points to float64, by columns.
+
+    Same result as :func:`calibration.frames.apply`, but without a BLAS matrix
+    product, whose threads make an (N, 3) x (3, 3) product several times slower
+    than this on a busy machine.
+    """
+    p = [points[:, k].astype(np.float64) for k in range(3)]
+    r, t = a_from_b[:3, :3], a_from_b[:3, 3]
+    return np.stack([p[0] * r[i, 0] + p[1] * r[i, 1] + p[2] * r[i, 2] + t[i] for i in range(3)], axis=1)
+
+
+class TsdfVolume:
+    """A sparse TSDF volume in the turntable frame, fused from range scans.
+
+    Parameters
+    ----------
+    voxel_m : float
+        Voxel edge length, metres.
+    truncation_m : float, optional
+        Truncation distance of the signed distance, metres. Default: 4 voxels.
+        Should exceed the depth noise by a few standard deviations.
+    max_weight : float
+        Cap on a voxel's accumulated weight (sum of confidences), so that a long
+        scan still lets later views correct the average (Curless & Levoy).
+    block_count : int
+        Initial number of 8x8x8-voxel blocks to reserve; the hash map grows as
+        needed, at the cost of a rehash.
+
+    Notes
+    -----
+    Voxel ``(i, j, k)`` has its centre at ``(i, j, k) * voxel_m`` in the
+    turntable frame (Open3D's convention), so extracted vertices need no offset.
+    """
+
+    def __init__(self, *, voxel_m: float, truncation_m: float | None = None, max_weight: float = 100.0,
+                 block_count: int = 20_000) -> None:
+        if voxel_m <= 0:
+            raise ValueError(f"voxel_m must be positive, got {voxel_m}")
+        self.voxel_m = float(voxel_m)
+        self.truncation_m = float(truncation_m) if truncation_m is not None else 4.0 * self.voxel_m
+        if self.truncation_m <= 0:
+            raise ValueError(f"truncation_m must be positive, got {truncation_m}")
+        self.max_weight = float(max_weight)
+        self._block_m = self.voxel_m * _BLOCK_RESOLUTION
+        self._device = o3d.core.Device("CPU:0")
+        self._vbg = o3d.t.geometry.VoxelBlockGrid(
+            attr_names=("tsdf", "weight"), attr_dtypes=(o3d.core.float32, o3d.core.float32),
+            attr_channels=((1), (1)), voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
+            block_count=int(block_count), device=self._device)
+        self.views_integrated = 0
+
+    @property
+    def block_count(self) -> int:
+        """Number of allocated blocks."""
+        return int(self._vbg.hashmap().size())
+
+    def _blocks_near(self, points: np.ndarray) -> np.ndarray:
+        """Block coordinates of every block meeting the truncation box of any point, (N, 3) int32.
+
+        Points are marked in an occupancy grid of cells at most one truncation
+        distance wide, the grid is dilated by the truncation distance (rounded
+        up to whole cells, so the band is conservative), and the cells are
+        merged into blocks. One scatter of the points plus a small dilation is
+        several times cheaper than scattering every corner of every point's box.
+        """
+        per_block = max(1, int(np.ceil(self._block_m / self.truncation_m)))  # cells per block edge
+        cell_m = self._block_m / per_block
+        reach = int(np.ceil(self.truncation_m / cell_m))
+        cells = np.floor(points / cell_m).astype(np.int64)
+        lo = (cells.min(axis=0) - reach) // per_block * per_block  # grid starts on a block boundary
+        cells -= lo
+        dims = (cells.max(axis=0) + reach) // per_block * per_block + per_block
+        if np.prod(dims) > _DENSE_GRID_LIMIT:  # a far outlier spread the box: sort-based instead
+            near = np.unique(cells, axis=0)
+            offsets = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * 3, indexing="ij"), -1)
+            near = np.unique((near[:, None, :] + offsets.reshape(1, -1, 3)).reshape(-1, 3), axis=0)
+            blocks = np.unique(near // per_block, axis=0)
+        else:
+            grid = np.zeros(tuple(dims), dtype=bool)
+            grid[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+            grid = ndimage.binary_dilation(grid, structure=np.ones((3, 3, 3), dtype=bool),
+                                           iterations=reach)
+            b = dims // per_block
+            grid = grid.reshape(b[0], per_block, b[1], per_block, b[2], per_block).any(axis=(1, 3, 5))
+            blocks = np.argwhere(grid)
+        return (blocks + lo // per_block).astype(np.int32)
+
+    def integrate(self, scan: RangeScan) -> int:
+        """Fuse one view, using its ``turntable_from_camera`` pose and per-pixel confidence.
+
+        Parameters
+        ----------
+        scan : RangeScan
+            Organised points in the camera frame, with ``valid`` and ``confidence``.
+
+        Returns
+        -------
+        int
+            Number of voxels updated.
+        """
+        usable = scan.valid & (scan.confidence > 0)
+        if not usable.any():
+            return 0
+        world = _transform(scan.turntable_from_camera, scan.points[usable])
+        coords = o3d.core.Tensor(self._blocks_near(world), device=self._device)
+        hashmap = self._vbg.hashmap()
+        new_buf, is_new = hashmap.activate(coords)
+        buf, found = hashmap.find(coords)
+        if not bool(found.numpy().all()):
+            raise ScannerError("TSDF volume could not allocate its blocks; use a larger voxel_m "
+                               "or crop the scans to the object")
+        voxel_xyz, voxel_idx = self._vbg.voxel_coordinates_and_flattened_indices(buf)
+        voxel_xyz = voxel_xyz.numpy()
+        voxel_idx = voxel_idx.numpy().ravel()
+
+        cam_from_tt = frames.invert(scan.turntable_from_camera)
+        in_cam = _transform(cam_from_tt, voxel_xyz)
+        z = in_cam[:, 2]
+        ahead = z > 0
+        in_cam, z, voxel_idx = in_cam[ahead], z[ahead], voxel_idx[ahead]
+        pixels, _ = scan.camera.project(in_cam)
+        col = np.rint(pixels[:, 0])
+        row = np.rint(pixels[:, 1])
+        h, w = scan.camera.shape
+        inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        flat = row[inside].astype(np.int64) * w + col[inside].astype(np.int64)
+        z, voxel_idx = z[inside], voxel_idx[inside]
+
+        depth = scan.depth.ravel()[flat]
+        conf = np.where(usable.ravel()[flat], scan.confidence.ravel()[flat], 0.0)
+        sdf = depth - z
+        update = (conf > 0) & (sdf >= -self.truncation_m)
+        idx = voxel_idx[update]
+        d = (np.minimum(sdf[update], self.truncation_m) / self.truncation_m).astype(np.float32)
+        c = conf[update].astype(np.float32)
+
+        # Weighted running average (Curless & Levoy eq. 3-4), weight capped.
+        # The attribute arrays are fetched after activation: a rehash reallocates them.
+        tsdf = self._vbg.attribute("tsdf").numpy().reshape(-1)
+        weight = self._vbg.attribute("weight").numpy().reshape(-1)
+        fresh = new_buf.numpy()[is_new.numpy()].astype(np.int64)  # recycled memory: clear it
+        if fresh.size:
+            fresh_voxels = (fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()
+            tsdf[fresh_voxels] = 0.0
+            weight[fresh_voxels] = 0.0
+        w_old = weight[idx]
+        w_new = w_old + c
+        tsdf[idx] = (tsdf[idx] * w_old + d * c) / w_new
+        weight[idx] = np.minimum(w_new, self.max_weight)
+        self.views_integrated += 1
+        return int(idx.size)
+
+    def extract_mesh(self, *, weight_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+        """Marching-cubes mesh of the zero level set.
+
+        Parameters
+        ----------
+        weight_threshold : float
+            Minimum accumulated weight (sum of confidences) for a voxel to be used;
+            e.g. 0.5 needs one good view or a few poor ones.
+
+        Returns
+        -------
+        vertices : (V, 3) float64
+            Turntable frame, metres.
+        triangles : (T, 3) int64
+        """
+        if self.block_count == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+        mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+        if "positions" not in mesh.vertex or mesh.vertex.positions.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+        vertices = mesh.vertex.positions.numpy().astype(np.float64)
+        triangles = mesh.triangle.indices.numpy().astype(np.int64)
+        return vertices, triangles

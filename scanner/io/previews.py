@@ -1,0 +1,67 @@
+"""Preview images for people: decoded maps, masks, depth, and a shaded render of a mesh."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from calibration import frames
+from calibration.camera_model import CameraModel
+from scanner.io.images import write_png
+
+
+def write_image(path: Path, image: np.ndarray) -> None:
+    """Write a grey or RGB preview as PNG, atomically."""
+    write_png(path, image, rgb=True)
+
+
+def colour_map(values: np.ndarray, valid: np.ndarray, *, vmin: float | None = None,
+               vmax: float | None = None) -> np.ndarray:
+    """An RGB image of ``values`` (turbo colour map), black where not ``valid``."""
+    v = values.astype(np.float64)
+    ok = valid & np.isfinite(v)
+    if not ok.any():
+        return np.zeros(values.shape + (3,), np.uint8)
+    lo = np.min(v[ok]) if vmin is None else vmin
+    hi = np.max(v[ok]) if vmax is None else vmax
+    scaled = np.clip((v - lo) / max(hi - lo, 1e-12), 0, 1)
+    img = cv2.applyColorMap((np.nan_to_num(scaled) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    img[~ok] = 0
+    return img
+
+
+def mask_image(mask: np.ndarray) -> np.ndarray:
+    return np.where(mask, 255, 0).astype(np.uint8)
+
+
+def render_mesh(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 800, height: int = 800,
+                elevation_deg: float = 25.0, azimuth_deg: float = -60.0) -> np.ndarray:
+    """A grey Lambert-shaded render of a mesh (turntable frame, z up) by ray casting; no display needed."""
+    img = np.full((height, width), 30, np.uint8)
+    if len(triangles) == 0:
+        return img
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre = (lo + hi) / 2
+    radius = float(np.linalg.norm(hi - lo)) / 2
+    cam = CameraModel.from_fov(width, height, hfov_deg=30.0)
+    dist = radius / np.tan(np.radians(13.0))
+    el, az = np.radians(elevation_deg), np.radians(azimuth_deg)
+    eye = centre + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    world_from_cam = frames.look_at(eye, centre)
+    rays = frames.rotate(world_from_cam, cam.pixel_rays().reshape(-1, 3).astype(np.float64))
+    origins = np.broadcast_to(eye, rays.shape)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
+    hit = scene.cast_rays(o3d.core.Tensor(np.hstack([origins, rays]).astype(np.float32)))
+    t = hit["t_hit"].numpy()
+    n = hit["primitive_normals"].numpy().astype(np.float64)
+    d = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    light = -d * 0.6 + 0.4 * np.array([0.0, 0.0, 1.0])
+    light /= np.linalg.norm(light, axis=1, keepdims=True)
+    shade = np.abs(np.einsum("ij,ij->i", n, light))
+    val = np.where(np.isfinite(t), 40 + 200 * shade, 30)
+    return val.reshape(height, width).astype(np.uint8)

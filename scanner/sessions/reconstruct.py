@@ -1,0 +1,166 @@
+"""Reconstructing a captured session offline, stage by stage through files.
+
+Stages (each reads only what the previous ones left in the session folder):
+
+1. ``scans``: the session's method turns the frames into range scans,
+   ``scans/<label>.npz``, listed in ``scans/index.json`` (written last);
+2. ``poses``: ICP and a pose graph refine the poses, ``poses.json``;
+3. ``mesh``: TSDF fusion, meshing, cleaning, ``mesh.ply``.
+
+``from_stage`` reruns from any stage, reusing the earlier stages' files; a
+record of the run (options, timings, counts) goes to ``reconstruction.json``.
+The stage functions are those of :mod:`scanner.merge.register_and_fuse`. Another
+calibration (say, a later, better one) can be used instead of the session's;
+``work_dir`` then keeps its stages apart from the session's own.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from calibration.atomic_io import write_text_atomic
+from calibration.errors import ScannerError
+from calibration.rig_calibration import RigCalibration
+from scanner import __version__
+from scanner.geometry.range_scan import RangeScan
+from scanner.geometry.working_volume import WorkingVolume
+from scanner.io.ply import write_ply
+from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.registration.multiview import RegistrationOptions
+from scanner.sessions.folder import Session
+from scanner.sessions.start import session_method
+
+log = logging.getLogger(__name__)
+
+STAGES = ("scans", "poses", "mesh")
+
+
+def default_voxel_m(camera_width: int) -> float:
+    """About two camera pixels' footprint on the object at 1280 pixels; coarser for smaller cameras."""
+    return float(np.clip(0.001 * 1280 / camera_width, 0.0007, 0.004))
+
+
+def default_options(session: Session, *, voxel_m: float | None = None, register_views: bool = True
+                    ) -> ReconstructOptions:
+    """The reconstruction options the demo uses, from the session's camera and turntable figures."""
+    m = session.manifest
+    options = ReconstructOptions(voxel_m=voxel_m or default_voxel_m(m.camera_size[0]))
+    if not register_views:
+        return replace(options, registration=None)
+    if m.turntable_repeatability_deg is not None:
+        # The stated repeatability of one move; two independent moves separate consecutive views.
+        sigma = max(np.sqrt(2.0) * float(m.turntable_repeatability_deg), 0.02)
+        options = replace(options, registration=RegistrationOptions(turntable_sigma_deg=sigma))
+    return options
+
+
+def _build_scans(session: Session, calibration: RigCalibration, work: Path,
+                 method_options: Mapping[str, str] | None, progress: bool, per_view: dict[str, list[float]]):
+    m = session.manifest
+    method = session_method(session, dict(method_options or {}))
+    volume = WorkingVolume(radius_m=m.working_radius_m, height_m=m.working_height_m)
+    scans, labels, first = [], [], None
+    folder = work / "scans"
+    # Rebuilding the scans invalidates what was derived from the old ones: an interrupted rebuild must
+    # not leave an index (or poses) that a later --from-stage run would take as matching.
+    for stale in (folder / "index.json", work / "poses.json"):
+        stale.unlink(missing_ok=True)
+    stream = method.range_scans(session, calibration, volume=volume)
+    for ms in tqdm(stream, desc="range scans", unit="scan", disable=not progress, leave=False):
+        t = time.perf_counter()
+        ms.scan.save(folder / f"{ms.label}.npz")
+        per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
+        for k, v in ms.timings_s.items():
+            per_view.setdefault(k, []).append(v)
+        if ms.scan.count == 0:
+            log.warning("%s produced no points inside the working volume", ms.label)
+        first = first if first is not None else ms.products
+        scans.append(ms.scan)
+        labels.append(ms.label)
+    if sum(s.count for s in scans) == 0:
+        raise ScannerError("no station produced any 3D points inside the working volume: is the object lit "
+                           "and inside the working volume, and the calibration right?")
+    write_text_atomic(folder / "index.json", json.dumps(
+        {"method": method.name, "options": method.options_dict(), "scans": labels}, indent=1))
+    return scans, first, method
+
+
+def _load_scans(work: Path) -> list[RangeScan]:
+    index = work / "scans" / "index.json"
+    if not index.exists():
+        raise ScannerError(f"{work} has no range scans yet; reconstruct from the first stage "
+                           f"(--from-stage scans)")
+    labels = json.loads(index.read_text())["scans"]
+    return [RangeScan.load(work / "scans" / f"{label}.npz") for label in labels]
+
+
+def _load_poses(work: Path, scans: list[RangeScan]) -> list[RangeScan]:
+    path = work / "poses.json"
+    if not path.exists():
+        raise ScannerError(f"{work} has no poses.json; rerun from the poses stage (--from-stage poses)")
+    poses = json.loads(path.read_text())["poses"]
+    if len(poses) != len(scans):
+        raise ScannerError(f"poses.json has {len(poses)} poses for {len(scans)} scans; rerun from the poses stage")
+    return [s.with_pose(np.array(p, dtype=float)) for s, p in zip(scans, poses)]
+
+
+def reconstruct_session(session: Session | str | Path, *, options: ReconstructOptions | None = None,
+                        method_options: Mapping[str, str] | None = None, from_stage: str = "scans",
+                        mesh_path: Path | None = None, progress: bool = True,
+                        calibration: RigCalibration | None = None, work_dir: Path | None = None
+                        ) -> Reconstruction:
+    """Run the stages from ``from_stage`` on; writes ``mesh.ply`` (or ``mesh_path``).
+
+    ``calibration`` replaces the session's; ``work_dir`` (default: the session
+    folder) receives ``scans/``, ``poses.json``, ``mesh.ply`` and ``reconstruction.json``.
+    """
+    if not isinstance(session, Session):
+        session = Session(session)
+    work = Path(work_dir) if work_dir is not None else session.path
+    work.mkdir(parents=True, exist_ok=True)
+    calibration = calibration if calibration is not None else session.calibration
+    if from_stage not in STAGES:
+        raise ScannerError(f"unknown stage {from_stage!r}; stages: {', '.join(STAGES)}")
+    options = options or default_options(session)
+    timings: dict[str, float] = {}
+    per_view: dict[str, list[float]] = {}
+    first, method_name = None, session.manifest.method
+    t = time.perf_counter()
+    if from_stage == "scans":
+        scans, first, method = _build_scans(session, calibration, work, method_options, progress, per_view)
+        method_name = method.name
+    else:
+        if method_options:
+            raise ScannerError("--method-option changes the range scans: rerun from the scans stage")
+        scans = _load_scans(work)
+    timings["scans"] = time.perf_counter() - t
+    t = time.perf_counter()
+    reg = None
+    if from_stage == "mesh":
+        scans = _load_poses(work, scans)
+    else:
+        reg = register(work, scans, options)
+        if reg is not None:
+            scans = reg.apply(scans)
+    timings["registration"] = time.perf_counter() - t
+    t = time.perf_counter()
+    mesh = fuse(scans, options, progress=progress, timings=per_view)
+    timings["fusion_meshing"] = time.perf_counter() - t
+    out = mesh_path or work / "mesh.ply"
+    write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
+              comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
+              "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
+              "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
+    record["calibration"] = "session" if calibration is session.calibration else calibration.source
+    write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
+    return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
+                          timings, per_view)

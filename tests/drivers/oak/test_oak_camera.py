@@ -1,0 +1,373 @@
+"""The OAK backend against a fake depthai module that records the pipeline and the controls sent."""
+
+import enum
+import subprocess
+import sys
+import time
+from datetime import timedelta
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from calibration.rig_calibration import RigCalibration
+from drivers.errors import DeviceError, DeviceTimeoutError
+from drivers.oak.camera import OakCamera
+from drivers.oak.depth import OakStereoDepth
+from tests.paths import ROOT
+
+Socket = enum.Enum("CameraBoardSocket", "CAM_A CAM_B CAM_C")
+SensorType = enum.Enum("CameraSensorType", "COLOR MONO")
+LensModel = enum.Enum("CameraModel", "Perspective Fisheye")
+Unit = enum.Enum("LengthUnit", "METER CENTIMETER")
+ImgType = enum.Enum("Type", "RGB888i GRAY8 RAW16")
+K_FULL = np.array([[800.0, 0, 640], [0, 800, 400], [0, 0, 1]])            # at the calibration size 1280x800
+RIGHT_FROM_LEFT = np.array([[1, 0, 0, -0.075], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+class Msg:
+    def __init__(self, image, start_s, exposure_s, iso, seq):
+        self.image, self.start_s, self.exposure_s, self.iso, self.seq = image, start_s, exposure_s, iso, seq
+
+    def getTimestamp(self, offset=None):
+        return timedelta(seconds=self.start_s)
+
+    def getExposureTime(self):
+        return timedelta(seconds=self.exposure_s)
+
+    def getSensitivity(self):
+        return self.iso
+
+    def getSequenceNum(self):
+        return self.seq
+
+    def getFrame(self):
+        return self.image
+
+    def getCvFrame(self):
+        return self.image[..., ::-1] if self.image.ndim == 3 else self.image   # RGB888i -> BGR
+
+
+class FakeOak:
+    """The device: a frame source whose exposure follows the controls two frames after they are sent."""
+
+    def __init__(self, dai, device_id="14442C10D13EABCE00", ir=True, lens=LensModel.Perspective):
+        self.dai, self.id, self.ir, self.lens = dai, device_id, ir, lens
+        self.ir_calls, self.controls, self.closed, self.running = [], [], False, False
+        self.pending = []                      # (applies_at_seq, exposure_s, iso)
+        self.exposure_s, self.iso, self.seq, self.last = 0.03, 800, 0, 0.0
+        self.stale = []
+        self.nodes = []
+
+    # Device API
+    def getDeviceId(self):
+        return self.id
+
+    def getConnectedCameraFeatures(self):
+        return [SimpleNamespace(socket=Socket.CAM_A, supportedTypes=[SensorType.COLOR]),
+                SimpleNamespace(socket=Socket.CAM_B, supportedTypes=[SensorType.MONO]),
+                SimpleNamespace(socket=Socket.CAM_C, supportedTypes=[SensorType.MONO])]
+
+    def getIrDrivers(self):
+        return [("LM3644", 2, 0x63)] if self.ir else []
+
+    def setIrLaserDotProjectorIntensity(self, v, mask=-1):
+        self.ir_calls.append(("dot", v))
+        return True
+
+    def setIrFloodLightIntensity(self, v, mask=-1):
+        self.ir_calls.append(("flood", v))
+        return True
+
+    def readCalibration(self):
+        return FakeCalibration(self.lens)
+
+    def close(self):
+        self.closed = True
+
+    # Frame source
+    def next_message(self, size, kind):
+        if self.stale:
+            return self.stale.pop(0)
+        now = time.monotonic()
+        if now - self.last < 0.002:
+            return None
+        self.last = now
+        for p in [p for p in self.pending if p[0] <= self.seq]:
+            self.exposure_s, self.iso = p[1], p[2]
+            self.pending.remove(p)
+        w, h = size
+        img = np.full((h, w, 3) if kind == ImgType.RGB888i else (h, w), self.seq % 256, np.uint8)
+        if img.ndim == 3:
+            img[..., 0], img[..., 2] = 10, 250                  # R and B differ, to check the channel order
+        msg = Msg(img, now, self.exposure_s, self.iso, self.seq)
+        self.seq += 1
+        return msg
+
+
+class FakeCalibration:
+    def __init__(self, lens):
+        self.lens = lens
+        self.calls = []
+
+    def getDistortionModel(self, socket):
+        return self.lens
+
+    def getCameraIntrinsics(self, socket, w, h):
+        s = w / 1280.0
+        return (K_FULL * [[s], [s], [1]]).tolist()
+
+    def getDistortionCoefficients(self, socket):
+        return [-0.1, 0.02, 0.001, -0.001, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0]
+
+    def getStereoLeftCameraId(self):
+        return Socket.CAM_B
+
+    def getStereoRightCameraId(self):
+        return Socket.CAM_C
+
+    def getCameraExtrinsics(self, src, dst, use_spec=False, unit=Unit.CENTIMETER):
+        assert unit == Unit.METER
+        m = RIGHT_FROM_LEFT if (src, dst) == (Socket.CAM_B, Socket.CAM_C) else np.linalg.inv(RIGHT_FROM_LEFT)
+        return m.tolist()
+
+
+def make_dai(devices):
+    """A fake ``depthai`` module over ``devices`` (FakeOak objects, filled in by the caller)."""
+    dai = SimpleNamespace(CameraBoardSocket=Socket, CameraSensorType=SensorType, CameraModel=LensModel,
+                          LengthUnit=Unit, ImgFrame=SimpleNamespace(Type=ImgType),
+                          CameraExposureOffset=SimpleNamespace(START=0))
+    info = lambda d: SimpleNamespace(getDeviceId=lambda: d.id, name="1.1", device=d)
+
+    class Device:
+        @staticmethod
+        def getAllAvailableDevices():
+            return [info(d) for d in devices]
+
+        def __new__(cls, device_info):
+            return device_info.device
+
+    class CameraControl:
+        def setManualExposure(self, us, iso):
+            self.manual = (us, iso)
+            return self
+
+    class Output:
+        def __init__(self, oak, size, kind):
+            self.oak, self.size, self.kind = oak, size, kind
+
+        def createOutputQueue(self, maxSize=16, blocking=False):
+            self.queue = SimpleNamespace(tryGet=lambda: self.oak.next_message(self.size, self.kind)
+                                         if self.oak.running else None, maxSize=maxSize)
+            return self.queue
+
+    class InputQueue:
+        def __init__(self, oak):
+            self.oak = oak
+
+        def send(self, ctrl):
+            self.oak.controls.append(ctrl.manual)
+            self.oak.pending.append((self.oak.seq + 2, ctrl.manual[0] / 1e6, ctrl.manual[1]))
+
+    class CameraNode:
+        def __init__(self, oak):
+            self.oak, self.outputs = oak, []
+            self.inputControl = SimpleNamespace(createInputQueue=lambda: InputQueue(oak))
+
+        def build(self, socket):
+            self.socket = socket
+            return self
+
+        def requestOutput(self, size, kind, fps=None):
+            self.outputs.append((tuple(size), kind, fps))
+            return Output(self.oak, size, kind)
+
+        def requestFullResolutionOutput(self, type=None, fps=None):
+            self.outputs.append(("full", type, fps))
+            return Output(self.oak, (1280, 800), ImgType.GRAY8)
+
+    class StereoNode:
+        PresetMode = SimpleNamespace(DEFAULT="default")
+
+        def __init__(self, oak):
+            self.oak, self.settings = oak, {}
+
+        def build(self, left, right, preset):
+            self.inputs = (left, right, preset)
+            return self
+
+        def __getattr__(self, name):                   # setLeftRightCheck, setDepthAlign, ... recorded
+            if name.startswith("set"):
+                return lambda *a: self.settings.__setitem__(name, a)
+            raise AttributeError(name)
+
+    class Pipeline:
+        def __init__(self, device):
+            self.oak = device
+
+        def create(self, kind):
+            node = kind(self.oak)
+            self.oak.nodes.append(node)
+            if kind is StereoNode:
+                node.depth = Output(self.oak, None, ImgType.RAW16)
+            return node
+
+        def start(self):
+            self.oak.running = True
+
+        def stop(self):
+            self.oak.running = False
+
+        def isRunning(self):
+            return self.oak.running
+
+    dai.Device, dai.CameraControl, dai.Pipeline = Device, CameraControl, Pipeline
+    dai.node = SimpleNamespace(Camera=CameraNode, StereoDepth=StereoNode)
+    return dai
+
+
+@pytest.fixture
+def oak():
+    devices = []
+    dai = make_dai(devices)
+    devices.append(FakeOak(dai))
+    return devices[0]
+
+
+def test_pipeline_controls_and_ir_for_a_mono_camera(oak):
+    cam = OakCamera(socket="CAM_B", width=640, height=400, fps=20, exposure_s=0.008, iso=400,
+                    dot_projector=0.6, dai=oak.dai)
+    with cam:
+        (node,) = oak.nodes
+        assert node.socket == Socket.CAM_B and node.outputs == [((640, 400), ImgType.GRAY8, 20.0)]
+        assert oak.controls[-1] == (8000, 400)
+        assert ("dot", 0.6) in oak.ir_calls and ("flood", 0.0) in oak.ir_calls
+        cam.set_ir(flood_light=0.25)
+        assert oak.ir_calls[-1] == ("flood", 0.25)
+        assert not cam.colour and cam.resolution == (640, 400)
+    assert oak.closed and not oak.running
+    assert oak.ir_calls[-2:] == [("dot", 0.0), ("flood", 0.0)]        # emitters off on close
+
+
+def test_capture_skips_stale_frames_and_frames_with_old_settings(oak):
+    with OakCamera(exposure_s=0.008, iso=400, dai=oak.dai) as cam:
+        oak.stale = [Msg(np.zeros((400, 640), np.uint8), time.monotonic() - 1.0, 0.008, 400, 999)]
+        t0 = time.monotonic()
+        f = cam.capture()
+        assert f.timestamp_s >= t0 and f.sequence == 0          # counts returned frames, not the device's
+        assert (f.exposure_s, f.gain) == (pytest.approx(0.008), 4.0)
+        cam.exposure_s = 0.002                          # the device applies it two frames later
+        seq = oak.seq
+        g = cam.capture()
+        assert g.exposure_s == pytest.approx(0.002) and oak.seq >= seq + 2   # frames with old settings skipped
+        assert g.sequence == f.sequence + 1
+        assert g.image.shape == (400, 640) and g.image.dtype == np.uint8
+        h = cam.capture()
+        assert h.sequence == g.sequence + 1 and h.timestamp_s > g.timestamp_s
+
+
+def test_settings_the_sensor_does_not_take_are_reported(oak):
+    with OakCamera(exposure_s=0.008, iso=400, dai=oak.dai) as cam:
+        assert cam.capture().gain == 4.0
+        cam.gain = 2.0
+        oak.pending.clear()                                  # the device ignores the new ISO
+        with pytest.raises(DeviceTimeoutError, match="ISO 400, not the requested 0.008 s and ISO 200"):
+            cam.capture(timeout_s=0.05)
+
+
+def test_colour_camera_gives_rgb(oak):
+    with OakCamera(socket="CAM_A", width=64, height=48, dai=oak.dai) as cam:
+        img = cam.capture().image
+    assert cam.colour and img.shape == (48, 64, 3)
+    assert (img[0, 0, 0], img[0, 0, 2]) == (10, 250)
+
+
+def test_factory_calibration_with_the_stereo_pair(oak):
+    with OakCamera(socket="CAM_B", width=640, height=400, dai=oak.dai) as cam:
+        calib = cam.factory_calibration()
+    np.testing.assert_allclose(calib.camera.K, [[400, 0, 320], [0, 400, 200], [0, 0, 1]])
+    assert calib.camera.dist.size == 8 and calib.camera.dist[0] == -0.1
+    np.testing.assert_allclose(calib.stereo.right_from_camera, RIGHT_FROM_LEFT)
+    assert calib.stereo.right.width == 640 and calib.source == "factory"
+    again = RigCalibration.from_dict(calib.to_dict())
+    np.testing.assert_allclose(again.stereo.right_from_camera, RIGHT_FROM_LEFT)
+
+
+def test_colour_camera_calibration_has_no_stereo_pair(oak):
+    with OakCamera(socket="CAM_A", width=1280, height=800, dai=oak.dai) as cam:
+        calib = cam.factory_calibration()
+    assert calib.stereo is None and calib.camera.K[0, 0] == 800
+
+
+def test_fisheye_lens_is_refused(oak):
+    oak.lens = LensModel.Fisheye
+    with OakCamera(dai=oak.dai) as cam, pytest.raises(DeviceError, match="lens model"):
+        cam.factory_calibration()
+
+
+def test_no_oak_connected():
+    with pytest.raises(DeviceError, match="no OAK device found"):
+        OakCamera(dai=make_dai([])).open()
+
+
+def test_unknown_device_id_lists_the_connected_ones(oak):
+    with pytest.raises(DeviceError, match="OAK 'nope' not found; connected: 14442C10D13EABCE00"):
+        OakCamera("nope", dai=oak.dai).open()
+
+
+def test_ir_asked_of_an_oak_without_emitters(oak):
+    oak.ir = False
+    with pytest.raises(DeviceError, match="no IR dot projector"):
+        OakCamera(dot_projector=0.5, dai=oak.dai).open()
+    assert oak.closed
+
+
+def test_disconnect_and_timeout(oak):
+    with OakCamera(dai=oak.dai) as cam:
+        cam.capture()
+        oak.last = time.monotonic() + 10                       # the device stops sending frames
+        with pytest.raises(DeviceTimeoutError, match="no fresh frame within 0.02 s"):
+            cam.capture(timeout_s=0.02)
+        oak.running = False                                    # the pipeline died: unplugged
+        with pytest.raises(DeviceError, match="stopped.*reconnect.*resume"):
+            cam.capture()
+
+
+def test_stereo_depth_in_metres_aligned_to_the_colour_camera(oak):
+    def depth_message(size, kind):
+        mm = np.zeros((48, 64), np.uint16)
+        mm[10:20, 10:30] = 750
+        return Msg(mm, time.monotonic(), 0.01, 400, 5)
+
+    with OakStereoDepth(width=64, height=48, dot_projector=0.8, dai=oak.dai) as depth:
+        oak.next_message = depth_message
+        frame = depth.capture_depth()
+        stereo = oak.nodes[-1]
+    assert stereo.settings["setDepthAlign"] == (Socket.CAM_A,)
+    assert stereo.settings["setOutputSize"] == (64, 48)
+    assert [n.socket for n in oak.nodes[:2]] == [Socket.CAM_B, Socket.CAM_C]
+    assert oak.nodes[0].outputs == [("full", None, 15.0)]
+    assert ("dot", 0.8) in oak.ir_calls
+    assert frame.depth_m.dtype == np.float32 and frame.depth_m[15, 15] == pytest.approx(0.75)
+    assert np.isnan(frame.depth_m[0, 0]) and np.isfinite(frame.depth_m).sum() == 200
+    assert frame.model.shape == (48, 64) and not np.any(frame.model.dist)
+    np.testing.assert_allclose(frame.model.K[0], [40, 0, 64 / 1280 * 640])
+
+
+def test_importing_the_module_does_not_import_depthai():
+    code = "import sys, drivers.oak.camera, drivers.oak.depth, drivers.discovery; sys.exit('depthai' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], check=False, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.hardware
+def test_real_oak_frame_and_calibration():
+    dai = pytest.importorskip("depthai")
+    if not dai.Device.getAllAvailableDevices():
+        pytest.skip("no OAK device connected")
+    with OakCamera(socket="CAM_B", width=640, height=400) as cam:
+        f = cam.capture()
+        calib = cam.factory_calibration()
+    assert f.image.shape == (400, 640)
+    assert calib.camera.width == 640 and calib.stereo is not None
+    assert 0.03 < abs(calib.stereo.right_from_camera[0, 3]) < 0.2      # OAK baselines are 4..15 cm

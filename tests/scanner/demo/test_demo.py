@@ -1,0 +1,100 @@
+"""End to end: a small simulated turntable scan, checked against the simulator's ground truth."""
+
+import json
+
+import numpy as np
+import pytest
+
+from calibration.errors import ScannerError
+from scanner.demo.run import DemoOptions, run_demo
+from scanner.io.ply import read_ply
+from sim.world.objects import builtin_object
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, progress=False)
+    return out, options, run_demo(options)
+
+
+def test_demo_writes_a_metric_watertight_mesh(demo_run):
+    out, _, report = demo_run
+    mesh = read_ply(out / "mesh.ply")
+    assert len(mesh.triangles) > 1000 and mesh.normals is not None
+    assert report["mesh"]["watertight"]
+    assert any("units: metres" in c for c in mesh.comments)
+    acc = report["accuracy"]
+    # A 320-pixel camera is coarse, but the surface must still be close to the truth.
+    assert acc["relative_to_diagonal"]["accuracy_median"] < 0.003
+    assert acc["completeness"] > 0.6 and acc["f_score"] > 0.6
+    for name in ("valid", "depth", "mesh"):
+        assert (out / "scan_gray" / "previews" / f"{name}.png").stat().st_size > 0
+    assert report["points"]["total"] > 0 and set(report["timings_s"]) >= {"calibration", "gray_capture",
+                                                                          "gray_reconstruct"}
+    # The scan used the estimated calibration; the true one only reconstructs the same frames again.
+    assert report["calibration_source"] == "estimated"
+    assert report["calibration"]["accuracy_median_ratio"] < 1.5
+    assert (out / "scan_gray" / "true_calibration" / "mesh.ply").exists()
+    # The session is an ordinary one: 'scanner reconstruct' reprocesses it offline.
+    assert json.loads((out / "scan_gray" / "session.json").read_text())["method"] == "gray"
+
+
+def test_object_placed_is_the_input_moved_rigidly(demo_run):
+    out, _, _ = demo_run
+    placed = read_ply(out / "object_placed.ply").vertices
+    original, _ = builtin_object()
+    assert placed.shape == original.shape
+    rng = np.random.default_rng(0)
+    i, j = rng.integers(0, len(original), (2, 2000))
+    d_in = np.linalg.norm(original[i] - original[j], axis=1)
+    d_out = np.linalg.norm(placed[i] - placed[j], axis=1)
+    assert np.allclose(d_in, d_out, atol=1e-6)
+    assert abs(placed[:, 2].min()) < 1e-6
+
+
+def test_rerun_resumes_without_recapturing(demo_run):
+    out, options, report = demo_run
+    frames = sorted((out / "scan_gray" / "frames").rglob("*.png")) + sorted((out / "calibration").rglob("*.png"))
+    assert len(frames) > 8 * 42
+    stamps = {p: p.stat().st_mtime_ns for p in frames}
+    again = run_demo(options)
+    assert {p: p.stat().st_mtime_ns for p in frames} == stamps
+    assert again["points"] == report["points"]
+    assert again["accuracy"]["accuracy_median_m"] == pytest.approx(report["accuracy"]["accuracy_median_m"], rel=0.05)
+
+
+def test_resume_with_other_settings_is_refused(demo_run):
+    out, options, _ = demo_run
+    from dataclasses import replace
+    with pytest.raises(ScannerError, match="other settings"):
+        run_demo(replace(options, views=9))
+
+
+def test_incomplete_station_is_captured_again(tmp_path):
+    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False, true_calibration=True)
+    run_demo(options)
+    station = tmp_path / "scan_gray" / "frames" / "station_001"
+    (station / "station.json").unlink()          # as if the process died before the station was complete
+    first = sorted(station.glob("*.png"))[0]
+    first.write_bytes(b"half a file")
+    report = run_demo(options)
+    assert json.loads((station / "station.json").read_text())["index"] == 1
+    assert report["points"]["per_scan"][1] > 0
+
+
+def test_methods_compared_on_the_same_rig(tmp_path):
+    report = run_demo(DemoOptions(out_dir=tmp_path, views=4, camera_width=200, progress=False,
+                                  methods=("gray", "phase"), true_calibration=True))
+    rows = {row["method"]: row for row in report["comparison"]}
+    assert set(rows) == {"gray", "phase"} and rows["gray"]["frames_per_view"] == 42
+    for row in rows.values():
+        assert row["median_pct_diagonal"] < 1.0 and row["completeness"] > 0.3
+    assert report["method"] == "gray" and (tmp_path / "scan_phase" / "mesh.ply").exists()
+
+
+def test_unknown_method_is_refused(tmp_path):
+    with pytest.raises(ScannerError, match="unknown method"):
+        run_demo(DemoOptions(out_dir=tmp_path, methods=("moire",), progress=False))
