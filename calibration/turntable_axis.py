@@ -9,7 +9,9 @@ each view gives ``camera_from_board`` (e.g. ``cv2.solvePnP`` on the detection, s
    ``R_i R_j^T - I`` over all pairs (pairs with larger angles weigh more, as they should). Its
    sign is chosen so that the turntable's reported angles turn right-handed about it (+z up).
 2. **Angles.** Each view's angle about that direction relative to the first, compared with
-   the reported angles (their differences, as the zero is a gauge).
+   the reported angles (their differences, as the zero is a gauge); measured in (-180, 180]
+   deg, each is unwrapped by whole turns to its reported angle, so views may span a whole
+   revolution, and the direction's sign is the one whose turns follow the reported ones.
 3. **Point.** Every board corner moves on a circle about the axis: ``(I - R(phi_i)) c = q_i -
    R(phi_i) q_0`` for each corner, solved by linear least squares for the axis point ``c``
    (minimum norm along the axis); then a joint non-linear least-squares refinement of the
@@ -102,6 +104,19 @@ class TurntableAxisResult:
                 "platform_normal_angle_deg": self.platform_normal_angle_deg}
 
 
+def pairs_apart(angles_deg: Sequence[float], separation_deg: float) -> list[tuple[int, int]]:
+    """Index pairs ``(i, j)``, ``i < j``, of views ``separation_deg`` apart (either way round the turn),
+    within half the views' mean spacing (``360 / len(angles_deg)``); e.g. 180 for views half a turn apart."""
+    a = np.asarray(angles_deg, float)
+    if len(a) < 2:
+        return []
+    tolerance = 0.5 * 360.0 / len(a) + 1e-9
+    sep = np.abs((a[None, :] - a[:, None] + 180.0) % 360.0 - 180.0)      # 0..180
+    target = abs((float(separation_deg) + 180.0) % 360.0 - 180.0)
+    i, j = np.nonzero(np.triu(np.abs(sep - target) <= tolerance, k=1))
+    return list(zip(i.tolist(), j.tolist()))
+
+
 def board_pose(detection: BoardDetection, camera: CameraModel) -> np.ndarray:
     """``camera_from_board`` of a detection (``cv2.solvePnP``, iterative, on all corners)."""
     if len(detection) < 4:
@@ -123,6 +138,11 @@ def _signed_angle(r: np.ndarray, axis: np.ndarray) -> float:
     """Angle (rad) of rotation ``r`` about ``axis`` (its component about it)."""
     w = cv2.Rodrigues(np.asarray(r, dtype=np.float64))[0].ravel()
     return float(w @ axis)
+
+
+def _unwrap_to(angles_rad: np.ndarray, reference_rad: np.ndarray) -> np.ndarray:
+    """``angles_rad`` shifted by whole turns to lie within half a turn of ``reference_rad``."""
+    return angles_rad + 2 * np.pi * np.round((reference_rad - angles_rad) / (2 * np.pi))
 
 
 def _direction(rotations: list[np.ndarray]) -> np.ndarray:
@@ -173,8 +193,11 @@ def fit_turntable_axis(views: Sequence[TurntableView], *, platform_camera_from_b
     axis = _direction(rots)
     phi = np.array([_signed_angle(r @ rots[0].T, axis) for r in rots])
     rel_reported = np.deg2rad(reported - reported[0])
-    if float(phi @ rel_reported) < 0:
-        axis, phi = -axis, -phi
+    # The sign that makes the fitted turns follow the reported ones; turns measured in (-180, 180] are
+    # unwrapped to the reported angles (a full revolution's views reach 359 deg).
+    turns = {s: _unwrap_to(s * phi, rel_reported) for s in (1.0, -1.0)}
+    sign = min(turns, key=lambda s: float(np.max(np.abs(turns[s] - rel_reported))))
+    axis, phi = sign * axis, turns[sign]
     # Board corners in the camera frame, per view.
     q = [frames.apply(np.asarray(v.camera_from_board, float), np.asarray(v.object_points, float)) for v in views]
     obj = [np.asarray(v.object_points, float) for v in views]

@@ -19,7 +19,7 @@ from calibration.errors import ScannerError
 log = logging.getLogger("scanner")
 
 #: Subcommand modules (in ``scanner.commands``), in the order ``scanner --help`` lists them.
-COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct"]
+COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "import_", "reconstruct"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,7 +29,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _commands() -> dict:
-    return {name: importlib.import_module(f"scanner.commands.{name}") for name in COMMANDS}
+    """Subcommand name (each module's ``NAME``; ``import_`` is ``import``) -> module."""
+    modules = [importlib.import_module(f"scanner.commands.{name}") for name in COMMANDS]
+    return {module.NAME: module for module in modules}
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:

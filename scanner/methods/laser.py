@@ -1,7 +1,8 @@
 """The laser-line method: a laser-off and one laser-on frame per laser at every turntable station.
 
-Each station's stripes (:mod:`scanner.decoding.laser_stripe`, on laser-on minus laser-off)
-are triangulated on the calibrated laser planes (:mod:`scanner.geometry.laser_triangulation`),
+Each station's stripes (:mod:`scanner.decoding.laser_stripe`, on laser-on minus laser-off;
+with ``off_frame=False``, as other scanners capture, on the laser-on frame alone, the background
+removed by the stripe finder's top-hat) are triangulated on the calibrated laser planes (:mod:`scanner.geometry.laser_triangulation`),
 restricted to pixels whose plane point lies in the working volume, moved into
 the turntable frame with the station's reported angle, and grouped into
 ``sectors`` organised range scans (:mod:`scanner.views.laser_sectors`), which the
@@ -58,6 +59,18 @@ class LaserOptions:
         Stripe finder settings (:class:`scanner.decoding.laser_stripe.StripeOptions`).
     min_angle_deg : float
         Smallest angle between a camera ray and a laser plane that is triangulated.
+    off_frame : bool
+        Whether each station has a laser-off frame (a capture option); without it the stripe is
+        separated from the background by a top-hat (imported captures of other scanners).
+    channel : int or None
+        Colour frames: the laser's colour channel (0 red, 1 green, 2 blue, RGB order); None
+        averages the channels (grey frames have one anyway).
+    overlap : float
+        Sectors overlap by this fraction of their width on either side
+        (:class:`scanner.views.laser_sectors.LaserScanOptions`).
+    max_edge_factor : float
+        Interpolation across gaps between stripes: triangles with an edge longer than this
+        times the median are dropped (:class:`~scanner.views.laser_sectors.LaserScanOptions`).
     """
 
     lasers: int = 2
@@ -67,21 +80,28 @@ class LaserOptions:
     secondary_fraction: float = 0.5
     max_width_px: float = 30.0
     min_angle_deg: float = 5.0
+    off_frame: bool = True
+    channel: int | None = None
+    overlap: float = 0.0
+    max_edge_factor: float = 3.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.lasers <= 8:
             raise ValueError(f"lasers must be in 1..8, got {self.lasers}")
+        if self.channel is not None and self.channel not in (0, 1, 2):
+            raise ValueError(f"channel must be 0, 1, 2 or none, got {self.channel}")
 
     def scan_options(self) -> LaserScanOptions:
-        return LaserScanOptions(sectors=self.sectors, min_angle_deg=self.min_angle_deg,
+        return LaserScanOptions(sectors=self.sectors, min_angle_deg=self.min_angle_deg, overlap=self.overlap,
+                                max_edge_factor=self.max_edge_factor,
                                 stripe=StripeOptions(method=self.stripe_method, min_snr=self.min_snr,
                                                      secondary_fraction=self.secondary_fraction,
                                                      max_width_px=self.max_width_px))
 
 
-def frame_names(lasers: int) -> list[str]:
-    """The frames of a station: ``off`` then ``laser0``, ``laser1``, ..."""
-    return ["off"] + [f"laser{i}" for i in range(lasers)]
+def frame_names(lasers: int, *, off_frame: bool = True) -> list[str]:
+    """The frames of a station: ``off`` (unless ``off_frame`` is False) then ``laser0``, ``laser1``, ..."""
+    return ["off"] * bool(off_frame) + [f"laser{i}" for i in range(lasers)]
 
 
 class LaserLineMethod(ScanMethod):
@@ -89,7 +109,7 @@ class LaserLineMethod(ScanMethod):
 
     name = "laser"
     Options = LaserOptions
-    capture_options = ("lasers",)
+    capture_options = ("lasers", "off_frame")
 
     def needs(self) -> DeviceNeeds:
         return DeviceNeeds(lasers=self.options.lasers)
@@ -97,7 +117,8 @@ class LaserLineMethod(ScanMethod):
     def stations(self, plan: ScanPlan, *, projector_size: tuple[int, int] | None) -> list[Station]:
         n = self.options.lasers
         exposure = plan.exposures_s[0] if plan.exposures_s else None
-        frames = (FrameSpec("off", exposure_s=exposure),) + tuple(
+        off = (FrameSpec("off", exposure_s=exposure),) if self.options.off_frame else ()
+        frames = off + tuple(
             FrameSpec(f"laser{i}", lasers=tuple(k == i for k in range(n)), exposure_s=exposure) for i in range(n))
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
@@ -113,14 +134,17 @@ class LaserLineMethod(ScanMethod):
         camera, base = calibration.camera, calibration.camera_from_base
         allowed = [allowed_pixels(camera, p, base, volume, margin_m=options.volume_margin_m) for p in planes]
         stations, t_stripe, t_tri, counts = [], 0.0, 0.0, []
-        names = frame_names(n)
+        names = frame_names(n, off_frame=self.options.off_frame)
+        first = 1 if self.options.off_frame else 0
+        channel = self.options.channel
         for st in reader.captured_stations():
             frames = reader.load_frames(st.index, names)
             if frames.shape[1:3] != camera.shape:
                 raise ScannerError(f"station {st.index}: frames are {frames.shape[2]}x{frames.shape[1]} but the "
                                    f"calibration's camera is {camera.width}x{camera.height}")
             t0 = time.perf_counter()
-            stripes = [find_stripe(laser_signal(frames[1 + i], frames[0]), allowed=allowed[i],
+            off = frames[0] if self.options.off_frame else None
+            stripes = [find_stripe(laser_signal(frames[first + i], off, channel=channel), allowed=allowed[i],
                                    options=options.stripe) for i in range(n)]
             t1 = time.perf_counter()
             stations.append(station_points(camera, planes, stripes, base, st.angle_deg, volume,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,6 +62,8 @@ class LaserCalibrationOptions:
         Colour images: the laser's channel (1: green); None averages the channels.
     stripe : StripeOptions
     plane : LaserPlaneOptions
+    threads : int
+        Images processed at once by :func:`calibrate_laser_images`.
     """
 
     board: str = "checkerboard:9x7:0.025"
@@ -69,6 +72,7 @@ class LaserCalibrationOptions:
     channel: int | None = None
     stripe: StripeOptions = field(default_factory=StripeOptions)
     plane: LaserPlaneOptions = field(default_factory=LaserPlaneOptions)
+    threads: int = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,15 +134,21 @@ def calibrate_laser_images(paths: list[Path], camera: CameraModel, *, off_paths:
         raise ScannerError(f"{len(paths)} laser images but {len(off_paths)} laser-off images; give one "
                            f"laser-off image per laser image, in the same order, or none")
     board = parse_board(options.board)
-    views, missing = [], []
-    for k, path in enumerate(paths):
+
+    def one(k: int) -> LaserView | None:
+        path = paths[k]
         on = _read(Path(path))
         if on.shape[:2] != camera.shape:
             raise ScannerError(f"{path} is {on.shape[1]}x{on.shape[0]} but the camera calibration is for "
                                f"{camera.width}x{camera.height}")
         off = _read(Path(off_paths[k])) if off_paths is not None else None
-        view = extract_view(Path(path).name, board, camera, [on], off, options=options)
-        (missing if view is None else views).append(Path(path).name if view is None else view)
+        return extract_view(Path(path).name, board, camera, [on], off, options=options)
+
+    # Threads: board detection is OpenCV's and releases the GIL (a failed search takes ~1 s).
+    with ThreadPoolExecutor(max_workers=max(1, options.threads)) as pool:
+        found = list(pool.map(one, range(len(paths))))
+    views = [v for v in found if v is not None]
+    missing = [Path(p).name for p, v in zip(paths, found) if v is None]
     if missing:
         log.warning("board not found in %d of %d images (%s)", len(missing), len(paths), ", ".join(missing[:5]))
     if len(views) < options.plane.min_views:

@@ -186,6 +186,9 @@ def resume_scan(path: str | Path, *, method: str | None = None, views: int | Non
     """Capture the stations of session ``path`` that are not complete (``rig``: as for :func:`start_scan`)."""
     session = Session(path)
     m = session.manifest
+    if "import" in m.devices:
+        raise ScannerError(f"{path} was imported from {m.devices['import'].get('source')} ('scanner import'); "
+                           f"there is nothing to capture: reconstruct it with 'scanner reconstruct {path}'")
     if method is not None and method != m.method:
         raise ScannerError(f"{path} was captured with method {m.method!r}, not {method!r}; resume without "
                            f"--method, or start a new session")

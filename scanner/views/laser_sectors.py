@@ -69,6 +69,11 @@ class LaserScanOptions:
         Points this much behind the nearest in their cell are still visible.
     max_edge_factor : float
         Interpolating triangles with an edge longer than this times the median edge are dropped.
+    overlap : float
+        Each sector also takes the stations this fraction of a sector's width beyond either of its
+        edges (0: sectors do not overlap; 0.5: each station is in two sectors). With one laser a
+        sector is a strip of the surface as wide as its turn; overlapping strips let the fusion
+        and the registration see every part of the surface twice.
     """
 
     sectors: int = 16
@@ -78,10 +83,13 @@ class LaserScanOptions:
     cell_px: int = 3
     depth_tolerance_m: float = 0.004
     max_edge_factor: float = 3.0
+    overlap: float = 0.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.sectors <= 360:
             raise ValueError(f"sectors must be in 1..360, got {self.sectors}")
+        if not 0.0 <= self.overlap <= 2.0:
+            raise ValueError(f"overlap must be in 0..2 (sector widths), got {self.overlap}")
 
 
 def allowed_pixels(camera: CameraModel, plane: LaserPlane, camera_from_base: np.ndarray,
@@ -132,6 +140,22 @@ def station_points(camera: CameraModel, planes: list[LaserPlane], stripes: list[
 def sector_of(angle_deg: float, sectors: int) -> int:
     """Index of the sector (of ``sectors`` equal ones starting at 0 deg) holding ``angle_deg``."""
     return int(np.floor((angle_deg % 360.0) / (360.0 / sectors))) % sectors
+
+
+def sectors_of(angle_deg: float, sectors: int, overlap: float = 0.0) -> list[int]:
+    """The sectors that take a station at ``angle_deg``: its own, and neighbours within ``overlap`` widths."""
+    width = 360.0 / sectors
+    own = sector_of(angle_deg, sectors)
+    out = [own]
+    if overlap > 0 and sectors > 1:
+        x = (angle_deg % 360.0) / width          # position in sector widths
+        for k in range(1, int(np.ceil(overlap)) + 1):
+            for j in (own - k, own + k):
+                centre = j + 0.5
+                d = abs(x - centre)
+                if d <= 0.5 + overlap and j % sectors not in out:
+                    out.append(j % sectors)
+    return out
 
 
 def _circular_mean_deg(angles: np.ndarray) -> float:
@@ -239,7 +263,8 @@ def accumulate_sectors(camera: CameraModel, stations: list[StationPoints], camer
     """Group stations into ``options.sectors`` sectors and yield one range scan per non-empty sector."""
     groups: dict[int, list[StationPoints]] = {}
     for st in stations:
-        groups.setdefault(sector_of(st.angle_deg, options.sectors), []).append(st)
+        for k in sectors_of(st.angle_deg, options.sectors, options.overlap):
+            groups.setdefault(k, []).append(st)
     for k in sorted(groups):
         group = groups[k]
         angle = _circular_mean_deg(np.array([st.angle_deg for st in group]))

@@ -1,0 +1,102 @@
+"""How well range scans of one turntable revolution agree where they see the same surface.
+
+Without ground truth (a real capture), the honest accuracy figure is self-consistency: the
+surface measured from a view and the same surface measured from another view, each posed in the
+turntable frame. Views **half a turn apart** are the hard case: every error of the turntable axis
+(its position across the axis, its tilt) and of the angles shows twice over there, while
+neighbouring views share the same errors.
+
+:func:`pair_agreement` measures, for every valid point of view ``b``, its distance along the
+normal to the surface of view ``a`` at the nearest ``a`` point: ``|n_a . (p_b - p_a)|``.
+Points count only where the views overlap: the nearest ``a`` point within ``gate_m``, and
+normals facing the same side (``n_a . n_b > min_normal_dot``), so that the two faces of a thin
+part (an ear seen from the front and, half a turn later, from the back) are not taken for one
+surface seen twice. Because the gate excludes what is further away, the overlap share is
+reported beside the distances: a wrong axis shows as little overlap as well as large distances.
+
+:func:`half_turn_agreement` pools this over every pair of views whose angles differ by half a
+turn (within half the angular spacing), both ways.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from calibration.turntable_axis import pairs_apart
+from scanner.geometry.range_scan import RangeScan
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """Distances between views where they overlap (metres).
+
+    Attributes
+    ----------
+    pairs : int
+        View pairs compared.
+    points : int
+        Points of the compared views (those in the overlap and the rest).
+    overlapping : int
+        Points within the gate, normals on the same side.
+    median_m, p90_m : float
+        Of the overlapping points' distances along the normal (NaN when none overlap).
+    """
+
+    pairs: int
+    points: int
+    overlapping: int
+    median_m: float
+    p90_m: float
+
+    @property
+    def overlap_fraction(self) -> float:
+        return self.overlapping / self.points if self.points else 0.0
+
+    def to_dict(self) -> dict:
+        return {"pairs": self.pairs, "points": self.points, "overlapping": self.overlapping,
+                "overlap_fraction": round(self.overlap_fraction, 4),
+                "median_mm": round(self.median_m * 1000, 4), "p90_mm": round(self.p90_m * 1000, 4)}
+
+
+def _pair_distances(a: RangeScan, b: RangeScan, *, gate_m: float, min_normal_dot: float
+                    ) -> tuple[np.ndarray, int]:
+    pa, na, _ = a.world_points()
+    pb, nb, _ = b.world_points()
+    if len(pa) == 0 or len(pb) == 0:
+        return np.zeros(0), len(pb)
+    dist, idx = cKDTree(pa).query(pb, distance_upper_bound=gate_m)
+    close = np.isfinite(dist)
+    i = idx[close]
+    same_side = np.einsum("ij,ij->i", na[i], nb[close]) > min_normal_dot
+    along = np.abs(np.einsum("ij,ij->i", na[i], pb[close] - pa[i]))
+    return along[same_side], len(pb)
+
+
+def _summary(distances: list[np.ndarray], points: int, pairs: int) -> Agreement:
+    d = np.concatenate(distances) if distances else np.zeros(0)
+    if len(d) == 0:
+        return Agreement(pairs, points, 0, float("nan"), float("nan"))
+    return Agreement(pairs, points, len(d), float(np.median(d)), float(np.percentile(d, 90)))
+
+
+def pair_agreement(a: RangeScan, b: RangeScan, *, gate_m: float = 0.003, min_normal_dot: float = 0.5) -> Agreement:
+    """The distances of ``b``'s points to ``a``'s surface where they overlap (one way)."""
+    d, n = _pair_distances(a, b, gate_m=gate_m, min_normal_dot=min_normal_dot)
+    return _summary([d], n, 1)
+
+
+def half_turn_agreement(scans: Sequence[RangeScan], *, gate_m: float = 0.003,
+                        min_normal_dot: float = 0.5) -> Agreement:
+    """:func:`pair_agreement` pooled over every pair of views half a turn apart, both ways."""
+    pairs = pairs_apart([s.angle_deg for s in scans], 180.0)
+    distances, points = [], 0
+    for i, j in pairs:
+        for a, b in ((scans[i], scans[j]), (scans[j], scans[i])):
+            d, n = _pair_distances(a, b, gate_m=gate_m, min_normal_dot=min_normal_dot)
+            distances.append(d)
+            points += n
+    return _summary(distances, points, len(pairs))
