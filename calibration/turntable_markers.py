@@ -4,9 +4,10 @@ Many turntable scanners (e.g. the desktop-turntable data set: DICT_4X4_50, 30 mm
 +-90 mm) stick a few square markers on the platform instead of standing a board on it. Seen at
 several turntable angles they give the axis as a board would:
 
-1. **Detection** (:func:`detect_markers`): OpenCV's ``aruco.ArucoDetector`` with sub-pixel
-   corner refinement; the four corners of each marker in OpenCV's order (the printed marker's
-   top-left, top-right, bottom-right, bottom-left).
+1. **Detection** (:func:`detect_markers`): OpenCV's ``aruco.ArucoDetector``, then each corner
+   where lines fitted to the marker's outer edges meet (:func:`refine_corners`: OpenCV's corner
+   refinements shrink a marker by a fraction of a pixel); the four corners of each marker in
+   OpenCV's order (the printed marker's top-left, top-right, bottom-right, bottom-left).
 2. **Layout** (:func:`measure_layout`): where the markers lie on the platform is measured, not
    assumed (stuck on by hand, they are never exactly where a drawing puts them). Each marker's
    pose alone (``SOLVEPNP_IPPE_SQUARE``) in the view showing the most of them gives a first
@@ -57,11 +58,77 @@ def marker_dictionary(name: str):
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
 
+def _side_line(gx: np.ndarray, gy: np.ndarray, a: np.ndarray, b: np.ndarray, *, samples: int,
+               search_px: float) -> tuple[np.ndarray, float] | None:
+    """``(normal, offset)`` of the line through the sub-pixel edge points along the side ``a``-``b``."""
+    d = b - a
+    length = float(np.linalg.norm(d))
+    if length < 4.0:
+        return None
+    d /= length
+    n = np.array([-d[1], d[0]])
+    t = np.linspace(0.15, 0.85, samples) * length
+    offsets = np.arange(-search_px, search_px + 1e-9, 0.25)
+    q = a[None, None, :] + t[:, None, None] * d + offsets[None, :, None] * n          # (S, O, 2)
+    mx = cv2.remap(gx, q[..., 0].astype(np.float32), q[..., 1].astype(np.float32), cv2.INTER_LINEAR)
+    my = cv2.remap(gy, q[..., 0].astype(np.float32), q[..., 1].astype(np.float32), cv2.INTER_LINEAR)
+    m = np.abs(mx * n[0] + my * n[1])
+    k = np.argmax(m, axis=1)
+    inner = (k > 0) & (k < len(offsets) - 1)
+    rows = np.flatnonzero(inner)
+    if len(rows) < 6:
+        return None
+    lo, mid, hi = m[rows, k[rows] - 1], m[rows, k[rows]], m[rows, k[rows] + 1]
+    den = lo - 2 * mid + hi
+    delta = np.where(den < 0, 0.5 * (lo - hi) / np.where(den < 0, den, -1.0), 0.0)
+    pts = a + t[rows, None] * d + (offsets[k[rows]] + delta * 0.25)[:, None] * n
+    for _ in range(2):                          # total least squares, then without the far points
+        c = pts.mean(axis=0)
+        normal = np.linalg.svd(pts - c)[2][1]
+        far = np.abs((pts - c) @ normal) > 0.5
+        if not far.any() or far.sum() > len(pts) // 2:
+            break
+        pts = pts[~far]
+    return normal, float(normal @ c)
+
+
+def refine_corners(grey: np.ndarray, corners: np.ndarray, *, samples: int = 24, search_px: float = 2.0) -> np.ndarray:
+    """A marker's corners as the intersections of lines fitted to its four outer edges.
+
+    Along each side, the strongest gradient across it within ``search_px`` (sub-pixel by a
+    parabola) is an edge point; a line through them (total least squares) per side, and the
+    corners where neighbouring lines meet. The edge of a blurred step is where its gradient
+    peaks, whatever the blur, so these corners are unbiased, where OpenCV's corner refinements
+    (``SUBPIX``, ``CONTOUR``, ``APRILTAG``) pull a marker's convex outer corners inwards: by
+    0.35-0.5 px on the rendered markers of ``tests/calibration/test_turntable_markers.py``, which
+    makes a 45-px marker look 1.5% smaller (and the platform 1.5% further away). A corner the
+    fit moves further than ``search_px`` keeps OpenCV's position.
+    """
+    g = np.asarray(grey, np.float32)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
+    c = np.asarray(corners, np.float64).reshape(4, 2)
+    lines = [_side_line(gx, gy, c[k], c[(k + 1) % 4], samples=samples, search_px=search_px) for k in range(4)]
+    out = c.copy()
+    for k in range(4):
+        before, after = lines[(k - 1) % 4], lines[k]          # the sides that meet at corner k
+        if before is None or after is None:
+            continue
+        m = np.array([before[0], after[0]])
+        if abs(np.linalg.det(m)) < 0.1:
+            continue
+        p = np.linalg.solve(m, np.array([before[1], after[1]]))
+        if np.linalg.norm(p - c[k]) <= search_px:
+            out[k] = p
+    return out
+
+
 def detect_markers(image: np.ndarray, dictionary: str = "DICT_4X4_50") -> dict[int, np.ndarray]:
     """Markers of ``dictionary`` in a grey or colour (RGB/BGR) image: id -> (4, 2) float64 corners.
 
-    A marker id seen twice (a reflection, a second print) is left out: which one belongs to the
-    platform cannot be told.
+    OpenCV's detector finds them (sub-pixel corners), :func:`refine_corners` moves the corners onto
+    the edges. A marker id seen twice (a reflection, a second print) is left out: which one belongs
+    to the platform cannot be told.
     """
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
     params = cv2.aruco.DetectorParameters()
@@ -74,7 +141,7 @@ def detect_markers(image: np.ndarray, dictionary: str = "DICT_4X4_50") -> dict[i
     twice = set(unique[counts > 1].tolist())
     if twice:
         log.warning("marker id(s) %s seen more than once; left out", sorted(twice))
-    return {int(i): c.reshape(4, 2).astype(np.float64) for i, c in zip(ids, corners) if int(i) not in twice}
+    return {int(i): refine_corners(grey, c.reshape(4, 2)) for i, c in zip(ids, corners) if int(i) not in twice}
 
 
 def _square(size_m: float) -> np.ndarray:
@@ -378,8 +445,9 @@ def corner_agreement(corners: Sequence[Mapping[int, np.ndarray]], pairs: Sequenc
 
     Returns ``{"pairs", "corners", "median_mm", "p90_mm", "radial_mad_mm", "tangential_mad_mm",
     "vertical_mad_mm"}`` (None values when no pair shares a marker); the components split the
-    differences along the axis (vertical), away from it (radial: an axis in the wrong place) and
-    around it (tangential: wrong angles).
+    differences along the axis (vertical: a tilted axis), away from it (radial) and around it
+    (tangential: wrong angles, growing with the radius). An axis in the wrong place moves all the
+    corners of a pair half a turn apart by one vector, twice its offset.
     """
     d, parts, used = [], [], 0
     for i, j in pairs:

@@ -89,10 +89,8 @@ def pair_agreement(a: RangeScan, b: RangeScan, *, gate_m: float = 0.003, min_nor
     return _summary([d], n, 1)
 
 
-def half_turn_agreement(scans: Sequence[RangeScan], *, gate_m: float = 0.003,
-                        min_normal_dot: float = 0.5) -> Agreement:
-    """:func:`pair_agreement` pooled over every pair of views half a turn apart, both ways."""
-    pairs = pairs_apart([s.angle_deg for s in scans], 180.0)
+def _pooled(scans: Sequence[RangeScan], pairs: list[tuple[int, int]], gate_m: float,
+            min_normal_dot: float) -> Agreement:
     distances, points = [], 0
     for i, j in pairs:
         for a, b in ((scans[i], scans[j]), (scans[j], scans[i])):
@@ -100,3 +98,41 @@ def half_turn_agreement(scans: Sequence[RangeScan], *, gate_m: float = 0.003,
             distances.append(d)
             points += n
     return _summary(distances, points, len(pairs))
+
+
+def half_turn_agreement(scans: Sequence[RangeScan], *, gate_m: float = 0.003,
+                        min_normal_dot: float = 0.5) -> Agreement:
+    """:func:`pair_agreement` pooled over every pair of views half a turn apart, both ways."""
+    return _pooled(scans, pairs_apart([s.angle_deg for s in scans], 180.0), gate_m, min_normal_dot)
+
+
+def far_view_agreement(scans: Sequence[RangeScan], *, min_separation_deg: float = 90.0, gate_m: float = 0.003,
+                       min_normal_dot: float = 0.5) -> Agreement:
+    """:func:`pair_agreement` pooled over every pair of views at least ``min_separation_deg`` apart.
+
+    A laser sweep with one line sees most of the surface once per revolution, so views exactly
+    half a turn apart may share almost nothing; what is seen twice (an upward face near the axis,
+    lit before and after the sheet passes the axis) is seen by views 90-180 deg apart.
+    """
+    a = np.asarray([s.angle_deg for s in scans], float)
+    sep = np.abs((a[None, :] - a[:, None] + 180.0) % 360.0 - 180.0)
+    i, j = np.nonzero(np.triu(sep >= min_separation_deg - 1e-9, k=1))
+    return _pooled(scans, list(zip(i.tolist(), j.tolist())), gate_m, min_normal_dot)
+
+
+def unsupported_area(vertices: np.ndarray, triangles: np.ndarray, scans: Sequence[RangeScan], *,
+                     tolerance_m: float) -> tuple[float, float]:
+    """``(area m^2, share of the mesh's area)`` of triangles whose centre is further than ``tolerance_m``
+    from every measured point: the surface the meshing made up (closure on the platform, filled holes)."""
+    v = np.asarray(vertices, float)
+    t = np.asarray(triangles, np.int64)
+    if len(t) == 0:
+        return 0.0, 0.0
+    pts = np.concatenate([s.world_points()[0] for s in scans]) if scans else np.zeros((0, 3))
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if len(pts) == 0:
+        return float(area.sum()), 1.0
+    dist, _ = cKDTree(pts).query((a + b + c) / 3.0, distance_upper_bound=tolerance_m)
+    far = ~np.isfinite(dist)
+    return float(area[far].sum()), float(area[far].sum() / area.sum())

@@ -6,7 +6,7 @@ import pytest
 from calibration import frames
 from calibration.boards import BoardDetection, parse_board
 from calibration.errors import ScannerError
-from calibration.turntable_axis import TurntableView, board_pose, fit_turntable_axis
+from calibration.turntable_axis import TurntableView, board_pose, fit_turntable_axis, pairs_apart
 from sim.rig_config import SimRigConfig
 
 BOARD = parse_board("checkerboard:9x6:0.02")
@@ -91,3 +91,30 @@ def test_a_board_that_slipped_is_detected():
     views[2] = TurntableView(slipped.name, slipped.angle_deg, moved, slipped.object_points)
     with pytest.raises(ScannerError, match="did not move"):
         fit_turntable_axis(views)
+
+
+@pytest.mark.parametrize("sense", [1.0, -1.0])
+def test_a_whole_revolution_of_a_flat_board_gives_the_axis(sense):
+    """Views all round (to 359 deg; turns measured in (-180, 180] are unwrapped), reported either way."""
+    rng = np.random.default_rng(3)
+    board = frames.make_transform(np.eye(3), [0.01, 0.03, 0.0]) @ _flat_board()    # off the axis
+    reported = np.array([0.0, 80.0, 160.0, 240.0, 320.0, 359.0])
+    views = []
+    for a in reported:
+        pose = board_pose(_detection(CAMERA_FROM_BASE @ frames.rotation_z(sense * a) @ board, rng), CAMERA)
+        views.append(TurntableView(f"angle_{a:.0f}", float(sense * a), pose, BOARD.corner_points()))
+    res = fit_turntable_axis(views, platform_camera_from_board=views[0].camera_from_board,
+                             board_thickness_m=THICKNESS_M)
+    assert np.rad2deg(np.arccos(np.clip(res.direction @ CAMERA_FROM_BASE[:3, 2], -1, 1))) < 0.1
+    q = res.quality()
+    assert q["angle_error_rms_deg"] < 0.1
+    assert abs(q["fitted_angles_deg"]["angle_359"] - sense * 359.0) < 0.2
+
+
+def test_pairs_apart():
+    angles = np.arange(16) * 22.5
+    assert pairs_apart(angles, 180.0) == [(k, k + 8) for k in range(8)]
+    adjacent = pairs_apart(angles, 22.5)
+    assert len(adjacent) == 16 and (0, 15) in adjacent       # round the turn
+    assert pairs_apart([0.0, 181.0, 90.0], 180.0) == [(0, 1)]   # within half the mean spacing (60 deg)
+    assert pairs_apart([0.0], 180.0) == []
