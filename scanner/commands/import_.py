@@ -17,6 +17,7 @@ formats:
                       options: board=checkerboard:8x6:0.04 step_deg=360/N direction=auto|ccw|cw
                       laser_colour=green marker_dictionary=DICT_4X4_50 marker_size_mm=30
                       marker_scale=laser|nominal working_radius_mm=100 working_height_mm=200 sectors=16
+                      overlap=1 max_edge_factor=6 (the laser method's options for one laser)
                       board_views=N laser_views=N (use at most N calibration images)
 
 The camera, the laser plane and the turntable axis are estimated from the capture's own
@@ -65,5 +66,9 @@ def run(args: argparse.Namespace) -> int:
               f"{tt.get('residual_rms_mm', float('nan')):.3f} mm, turns {tt.get('sense')}; markers "
               f"{tt.get('marker_size_mm')} mm (nominal {tt.get('nominal_marker_size_mm')} mm, "
               f"scale from the {tt.get('marker_scale')})")
+        half = tt.get("check_on_scan_frames", {}).get("half_turn", {})
+        if half.get("median_mm") is not None:
+            print(f"  checked on the scan frames' markers: corners half a turn apart agree to "
+                  f"{half['median_mm']:.2f} mm (median), {half['p90_mm']:.2f} mm (90th percentile)")
     print(f"reconstruct it with: scanner reconstruct {session.path}")
     return 0

@@ -183,8 +183,17 @@ def read_source(folder: Path, options: Options) -> Source:
                            f"axis needs the platform's markers at 3 or more steps")
     start = folder / "table_frames" / "TableCalib.jpg"
     check_files([frames[k] for k in steps], "scan frames")
-    data, _ = file_digest(frames[1])
-    _, shape = decoded_shape(data, frames[1])
+    # Every frame decodes, at one size, before anything is written.
+    sizes = {}
+    for k in steps:
+        data, _ = file_digest(frames[k])
+        sizes.setdefault(decoded_shape(data, frames[k])[1][:2], []).append(frames[k].name)
+    if len(sizes) > 1:
+        common = max(sizes, key=lambda s: len(sizes[s]))
+        odd = next(names[0] for s, names in sizes.items() if s != common)
+        raise ScannerError(f"{folder / 'scan_frames'}: {odd} is not {common[1]}x{common[0]} like the other frames; "
+                           f"every frame of a scan must have one size")
+    shape = next(iter(sizes))
     return Source(folder.resolve(), [frames[k].resolve() for k in steps], [p.resolve() for p in board],
                   [p.resolve() for p in laser], [(k, table[k].resolve()) for k in sorted(table)],
                   start.resolve() if start.is_file() else None, (shape[1], shape[0]))

@@ -143,19 +143,18 @@ def sector_of(angle_deg: float, sectors: int) -> int:
 
 
 def sectors_of(angle_deg: float, sectors: int, overlap: float = 0.0) -> list[int]:
-    """The sectors that take a station at ``angle_deg``: its own, and neighbours within ``overlap`` widths."""
-    width = 360.0 / sectors
+    """The sectors that take a station at ``angle_deg``, its own first.
+
+    Sector ``j`` covers ``[j, j + 1)`` sector widths from 0 deg, grown by ``overlap`` widths on
+    either side (``[j - overlap, j + 1 + overlap)``), so a station is in ``1 + 2 * overlap``
+    sectors (rounded down or up by where it lies).
+    """
     own = sector_of(angle_deg, sectors)
-    out = [own]
-    if overlap > 0 and sectors > 1:
-        x = (angle_deg % 360.0) / width          # position in sector widths
-        for k in range(1, int(np.ceil(overlap)) + 1):
-            for j in (own - k, own + k):
-                centre = j + 0.5
-                d = abs(x - centre)
-                if d <= 0.5 + overlap and j % sectors not in out:
-                    out.append(j % sectors)
-    return out
+    if overlap <= 0 or sectors == 1:
+        return [own]
+    x = (angle_deg % 360.0) / (360.0 / sectors)
+    rel = (x - np.arange(sectors) + sectors / 2.0) % sectors - sectors / 2.0     # from each sector's start
+    return [own] + [j for j in np.flatnonzero((rel >= -overlap) & (rel < 1.0 + overlap)).tolist() if j != own]
 
 
 def _circular_mean_deg(angles: np.ndarray) -> float:

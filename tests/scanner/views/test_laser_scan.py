@@ -9,11 +9,12 @@ import pytest
 
 from calibration import frames
 from calibration.camera_model import CameraModel
+from calibration.errors import ScannerError
 from calibration.rig_calibration import LaserPlane
 from scanner.geometry.laser_triangulation import intersect_rays, triangulate_pixels
 from scanner.methods import get_method
 from scanner.methods.base import ScanPlan
-from scanner.views.laser_sectors import LaserScanOptions, sector_of, sector_scan
+from scanner.views.laser_sectors import LaserScanOptions, sector_of, sector_scan, sectors_of
 
 
 def _camera() -> CameraModel:
@@ -69,6 +70,22 @@ def test_sectors_and_method_stations():
     assert [f.name for f in stations[0].frames] == ["off", "laser0", "laser1"]
     assert [f.lasers for f in stations[0].frames] == [(), (True, False), (False, True)]
     assert method.needs().lasers == 2 and not method.needs().projector
+
+
+def test_overlapping_sectors_and_stations_without_a_laser_off_frame():
+    # Sector j takes [j - overlap, j + 1 + overlap) widths (22.5 deg each here).
+    assert sectors_of(5.0, 16, 0.5) == [0, 15]
+    assert sectors_of(20.0, 16, 0.5) == [0, 1]
+    assert sorted(sectors_of(20.0, 16, 1.0)) == [0, 1, 15]      # overlap 1: three sectors
+    assert sectors_of(20.0, 16) == [0] and sectors_of(359.0, 16, 1.0)[0] == 15
+    counts = np.bincount(np.concatenate([sectors_of(a, 16, 1.0) for a in np.arange(320) * 1.125]))
+    assert np.all(counts == 60)                                  # three sectors' worth of stations each
+    method = get_method("laser", {"lasers": "1", "off_frame": "false", "channel": "1", "overlap": "1"})
+    stations = method.stations(ScanPlan.evenly(4), projector_size=None)
+    assert [f.name for f in stations[0].frames] == ["laser0"]
+    assert method.options.scan_options().overlap == 1.0 and method.options.channel == 1
+    with pytest.raises(ScannerError, match="channel"):
+        get_method("laser", {"channel": "3"})
 
 
 @pytest.mark.slow

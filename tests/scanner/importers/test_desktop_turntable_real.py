@@ -1,0 +1,97 @@
+"""The real desktop-turntable capture, end to end: ``scanner import`` then ``scanner reconstruct``, one closed mesh.
+
+320 frames of a webcam (640x480) watching a green line laser sweep a figure on a stepper
+turntable (github srv/desktop_3d_scanner). The camera, the laser plane and the turntable axis
+are estimated here from the capture's own calibration images (40 of its 121 laser views, to keep
+the test short); nothing of that project's ``stored_calib`` is used but as a comparison.
+
+The figures pinned below were measured with this very configuration (``benchmarks/
+real_laser_turntable.py --laser-views 40``); each bound is about twice the measurement.
+
+Half a turn: one laser and one camera see almost every surface point once per revolution (lit
+by the sheet where it is in front of the axis), so range scans half a turn apart share almost
+no surface (0.2% of their points within 2 mm, normals alike): on the object that agreement is
+no figure of accuracy. What every view sees is the platform: the markers the object leaves
+visible in the scan frames (frames the calibration did not use) put their corners in the
+turntable frame through the calibrated axis and the reported angles, and frames half a turn
+apart agree to 0.88 mm (median), 2.5 mm (90th percentile), against 0.26 / 0.93 mm one step
+apart (one marker pose's noise); the spread is mostly around the axis (the stepper's angles).
+Skipped when ``../shared/data`` is absent.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from scanner.importers import import_capture
+from scanner.sessions.consistency import self_consistency
+from scanner.sessions.folder import Session
+from scanner.sessions.reconstruct import reconstruct_session
+from tests.paths import SHARED_DATA
+
+DATA = SHARED_DATA / "laser" / "desktop_turntable"
+pytestmark = [pytest.mark.skipif(not DATA.is_dir(), reason="real data folder ../shared/data/laser absent"),
+              pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("desktop") / "session"
+    result = import_capture(DATA, out, options={"laser_views": "40"})
+    reconstruct_session(out, progress=False)
+    return result, Session(out), self_consistency(out)
+
+
+def test_the_capture_calibrates_with_this_projects_estimators(imported):
+    _, session, _ = imported
+    q = session.calibration.quality
+    assert q["camera"]["rms_px"] < 0.28 and q["camera"]["views_used"] >= 25            # 0.140 px, 27 views
+    diff = json.loads((session.path / "import.json").read_text())["stored_calibration_difference"]
+    assert all(abs(v) < 0.25 for v in diff["calibration4.yaml"].values())             # fx +0.11%, cy +0.03%
+    assert q["laser"][0]["residual_mm"] < 0.8 and q["laser"][0]["views"] >= 20        # 0.39 mm, 28 views
+    tt = q["turntable"]
+    assert tt["sense"] == "counter-clockwise"
+    assert tt["residual_rms_mm"] < 0.3 and tt["platform_normal_angle_deg"] < 0.15     # 0.141 mm, 0.054 deg
+    assert 0.98 < tt["scale_factor"] < 1.005                                          # markers 29.8 of 30 mm
+
+
+def test_the_axis_holds_on_the_scan_frames_markers(imported):
+    check = imported[1].calibration.quality["turntable"]["check_on_scan_frames"]
+    assert check["frames_with_markers"] > 250                                         # 296 of 320
+    half, step = check["half_turn"], check["adjacent"]
+    assert half["pairs"] > 80 and half["median_mm"] < 1.8 and half["p90_mm"] < 5.0    # 0.88 / 2.48 mm
+    assert step["median_mm"] < 0.55 and half["radial_mad_mm"] < 0.45                  # 0.26 mm; 0.22 mm
+
+
+def test_one_closed_mesh_and_what_was_made_up(imported):
+    _, _, figures = imported
+    mesh = figures["mesh"]
+    assert mesh["watertight"] and mesh["components"] == 1
+    assert 200e-6 < mesh["volume_m3"] < 300e-6                                         # 250 cm^3
+    assert figures["points"] > 60_000                                                  # 125,775
+    made_up = figures["unsupported"]
+    # The underside of the block is the closure on the platform (44 cm^2); elsewhere 7 cm^2 of fills.
+    assert 30 < made_up["on_platform_cm2"] < 60 and made_up["elsewhere_cm2"] < 14
+    assert made_up["share"] < 0.3                                                      # 17%
+
+
+def test_views_half_a_turn_apart_share_almost_no_surface(imported):
+    _, _, figures = imported
+    for poses in ("turntable", "registered"):
+        half = figures["half_turn"][poses]
+        assert half["pairs"] == 8 and half["overlap_fraction"] < 0.01                  # 0.22%
+        assert half["median_mm"] < 0.5 and half["p90_mm"] < 1.7                        # 0.24 / 0.85 mm at 2 mm
+        far = figures["far_views_90deg"][poses]
+        assert far["median_mm"] < 0.77 and far["p90_mm"] < 2.3                         # 0.38 / 1.14 mm
+
+
+def test_frames_are_the_sources_bytes(imported):
+    _, session, _ = imported
+    for k in (0, 159, 319):
+        rec = session.read_record(k)
+        src = DATA / "scan_frames" / f"step_num{k + 1}.jpg"
+        assert rec.frames[0].sha256 == hashlib.sha256(src.read_bytes()).hexdigest()
+        assert rec.angle_deg == pytest.approx(1.125 * k)
