@@ -70,5 +70,16 @@ def run(args: argparse.Namespace) -> int:
         if half.get("median_mm") is not None:
             print(f"  checked on the scan frames' markers: corners half a turn apart agree to "
                   f"{half['median_mm']:.2f} mm (median), {half['p90_mm']:.2f} mm (90th percentile)")
-    print(f"reconstruct it with: scanner reconstruct {session.path}")
+    voxel_mm = suggested_voxel_mm(session.calibration)
+    print(f"reconstruct it with: scanner reconstruct {session.path} --voxel-mm {voxel_mm:g}  "
+          f"(1.5 camera pixels at the axis; thin parts need it)")
     return 0
+
+
+def suggested_voxel_mm(calibration) -> float:
+    """A fusion voxel of about 1.5 camera pixels' footprint at the turntable axis, to 0.5 mm."""
+    import numpy as np
+
+    distance_m = float(np.linalg.norm(calibration.camera_from_base[:3, 3]))
+    footprint_mm = distance_m / float(calibration.camera.K[0, 0]) * 1000.0
+    return float(np.clip(np.round(1.5 * footprint_mm * 2) / 2, 0.5, 4.0))
