@@ -10,7 +10,8 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``views`` / ``merge``              one view's frames to a range scan / scans to poses and a mesh
 ``methods``                        scan methods as plug-ins: what to capture, how to process it
 ``sessions`` / ``rig_calibration`` scan sessions on disk / calibrating a whole rig
-``demo``                           the simulated rig end to end, with a report against the truth
+``demo`` / ``importers``           the simulated rig end to end, with a report against the truth /
+                                   other scanners' captures as sessions
 ``commands``, ``cli``              the ``scanner`` command line
 =================================  ==============================================================
 

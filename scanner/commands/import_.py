@@ -64,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
         tt = q.get("turntable", {})
         print(f"  turntable axis from {tt.get('views_used')} marker views: residual RMS "
               f"{tt.get('residual_rms_mm', float('nan')):.3f} mm, turns {tt.get('sense')}; markers "
-              f"{tt.get('marker_size_mm')} mm (nominal {tt.get('nominal_marker_size_mm')} mm, "
-              f"scale from the {tt.get('marker_scale')})")
+              f"{tt.get('marker_size_mm')} mm (nominal {tt.get('nominal_marker_size_mm')} mm; size from: "
+              f"{tt.get('marker_scale')})")
         half = tt.get("check_on_scan_frames", {}).get("half_turn", {})
         if half.get("median_mm") is not None:
             print(f"  checked on the scan frames' markers: corners half a turn apart agree to "

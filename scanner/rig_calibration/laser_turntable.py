@@ -175,7 +175,7 @@ def calibrate_laser_turntable(board_images: Sequence[Path], laser_images: Sequen
     images, detections, flat = _marker_views(platform_views, platform_image, camera, options.marker_dictionary)
     nominal = options.marker_size_m
     result = markers_axis(detections, camera, size_m=nominal, platform=flat)
-    scale_info: dict = {"marker_scale": "nominal"}
+    scale_info: dict = {}
     if options.marker_scale == "laser" and fits:
         pts = [_platform_points(images[name], det, camera, fits[0].plane, options.laser_channel)
                for name, _, det in detections if len(det) >= 2]
@@ -183,12 +183,12 @@ def calibrate_laser_turntable(board_images: Sequence[Path], laser_images: Sequen
         s = plane_scale(result.axis.camera_from_base, pts)
         if abs(s - 1.0) > options.max_scale_change:
             raise ScannerError(f"the laser line on the platform puts the markers at {s:.3f} x their nominal size "
-                               f"({nominal * 1000:g} mm); check --marker-size and the checkerboard spec, or pass "
-                               f"marker_scale=nominal")
+                               f"({nominal * 1000:g} mm); check marker_size_mm and the checkerboard spec, or pass "
+                               f"--option marker_scale=nominal")
         result = markers_axis(detections, camera, size_m=nominal * s, platform=flat, sense=result.sense)
         heights = frames.apply(frames.invert(result.axis.camera_from_base), pts)[:, 2]
         result.scale_source = "laser line on the platform"
-        scale_info = {"marker_scale": "laser", "scale_factor": round(s, 5), "platform_points": len(pts),
+        scale_info = {"scale_factor": round(s, 5), "platform_points": len(pts),
                       "platform_height_mad_mm": round(float(np.median(np.abs(heights)) * 1000), 3)}
         log.info("markers measured %.2f mm by the laser line on the platform (nominal %.2f mm)",
                  nominal * s * 1000, nominal * 1000)
