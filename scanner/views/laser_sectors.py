@@ -26,6 +26,13 @@ the central angle, which :func:`scanner.merge.register_and_fuse.fuse` (and the p
 refinement) take unchanged. Sixteen sectors of 22.5 degrees keep the points of
 a sector visible from its central view and give the fusion 16 viewpoints, as a
 16-view structured-light scan.
+
+With one laser a sector is a strip of the surface only as wide as its turn, and neighbouring
+strips meet edge to edge, where the fusion leaves slits; ``overlap`` makes each sector take its
+neighbours' stations too (``overlap=1``: every station in three sectors, as the importer of the
+desktop-turntable capture sets it), so that every part of the surface is in two or three range
+scans. A face nearly parallel to the laser sheet is swept in a few steps, its stripes millimetres
+apart: ``max_edge_factor`` says how far apart stripes may be interpolated across.
 """
 
 from __future__ import annotations
