@@ -68,7 +68,7 @@ def main() -> int:
     try:
         options = {} if args.laser_views is None else {"laser_views": str(args.laser_views)}
         log("importing", args.data)
-        result, import_wall, import_cpu = _timed(lambda: import_capture(args.data, out, options=options))
+        _, import_wall, import_cpu = _timed(lambda: import_capture(args.data, out, options=options))
         session = Session(out)
         rec_options = default_options(session)
         if args.voxel_mm is not None:

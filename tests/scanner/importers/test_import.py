@@ -22,7 +22,7 @@ from scanner.cli import main
 from scanner.sessions.folder import Session
 from scanner.sessions.rig_file import parse_rig_file
 
-STEPS = 8
+STEPS = 48                  # the laser method wants 3 stops per sector (16 sectors)
 
 
 def _jpeg(path: Path, seed: int, size=(64, 48)) -> None:
@@ -73,7 +73,7 @@ def test_frames_are_copied_unchanged_and_the_source_is_only_read(source, calibra
     assert "scanner reconstruct" in capsys.readouterr().out
     assert _digests(source) == before
     session = Session(out)
-    assert [s.angle_deg for s in session.stations] == pytest.approx([45.0 * k for k in range(STEPS)])
+    assert [s.angle_deg for s in session.stations] == pytest.approx([7.5 * k for k in range(STEPS)])
     assert session.manifest.method == "laser"
     assert session.manifest.method_options == {"lasers": 1, "off_frame": False}
     assert session.validate() == []
