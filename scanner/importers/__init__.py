@@ -16,6 +16,7 @@ which must not import each other.
 from __future__ import annotations
 
 import importlib
+import json
 import logging
 import time
 from collections.abc import Mapping
@@ -80,10 +81,13 @@ def import_capture(folder: str | Path, out: str | Path, *, format: str | None = 
     opts = parse_options(module.Options, dict(options or {}), what=f"import format {name!r}")
     source = module.read_source(folder, opts)
     plan = module.plan(source, opts)
-    existing = None
-    if calibration is None and (out / "session.json").exists():
-        existing = Session(out)             # resuming: its calibration (checked against the plan below)
-        calibration = existing.calibration
+    existing = Session(out) if (out / "session.json").exists() else None
+    if existing is not None and calibration is not None and \
+            json.dumps(calibration.to_dict()) != json.dumps(existing.calibration.to_dict()):
+        raise ScannerError(f"{out} already holds an import with another calibration; to use this one, run "
+                           f"'scanner reconstruct {out} --calibration FILE', or import into a new --out folder")
+    if existing is not None:
+        calibration = existing.calibration     # resuming: its calibration (the plan is checked below)
     calibrated = calibration is None
     if calibrated:
         calibration = module.calibrate(source, opts)

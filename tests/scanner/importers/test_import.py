@@ -17,8 +17,10 @@ import pytest
 
 from calibration import frames
 from calibration.camera_model import CameraModel
+from calibration.errors import ScannerError
 from calibration.rig_calibration import LaserPlane, RigCalibration
 from scanner.cli import main
+from scanner.importers import import_capture
 from scanner.sessions.folder import Session
 from scanner.sessions.rig_file import parse_rig_file
 
@@ -99,6 +101,11 @@ def test_an_interrupted_import_resumes_and_keeps_what_was_copied(source, calibra
     assert Session(out).validate() == [] and len(Session(out).completed_indices()) == STEPS
     assert (out / "frames" / "station_001" / "station.json").read_text() == kept
     assert (out / "import.json").exists()
+    other = RigCalibration.load(calibration_file)
+    other.laser_planes[0] = LaserPlane(other.laser_planes[0].normal, 0.18)
+    other.save(tmp_path / "other.json")
+    with pytest.raises(ScannerError, match="another calibration"):
+        import_capture(source, out, calibration=other)
 
 
 def test_an_imported_session_has_nothing_to_capture(source, calibration_file, tmp_path, capsys):
