@@ -26,7 +26,7 @@ from types import ModuleType
 
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.importers.base import resumable, write_session
+from scanner.importers.base import check_out, resumable, write_session
 from scanner.methods.base import parse_options
 from scanner.sessions.folder import Session
 
@@ -79,6 +79,7 @@ def import_capture(folder: str | Path, out: str | Path, *, format: str | None = 
     name = format or detect_format(folder)
     module = format_module(name)
     opts = parse_options(module.Options, dict(options or {}), what=f"import format {name!r}")
+    check_out(folder, out)
     source = module.read_source(folder, opts)
     plan = module.plan(source, opts)
     existing = Session(out) if (out / "session.json").exists() else None

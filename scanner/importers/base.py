@@ -191,9 +191,7 @@ def write_session(plan: ImportPlan, out: Path, *, progress: bool = False) -> Ses
     from tqdm import tqdm
 
     out = Path(out)
-    if out.resolve() == plan.source.resolve() or plan.source.resolve() in out.resolve().parents:
-        raise ScannerError(f"--out {out} is inside the source folder {plan.source}; the source is never written "
-                           f"to: choose a folder elsewhere")
+    check_out(plan.source, out)
     session = _open_or_create(out, plan)
     run = "import-" + time.strftime("%Y%m%dT%H%M%S")
     done = set(session.completed_indices())
@@ -229,6 +227,13 @@ def write_session(plan: ImportPlan, out: Path, *, progress: bool = False) -> Ses
               "copy_s": round(time.perf_counter() - t0, 2), **plan.report, "files": files}
     write_text_atomic(out / IMPORT_RECORD, json.dumps(record, indent=1, default=str))
     return session
+
+
+def check_out(source: Path, out: Path) -> None:
+    """The session must not be written into the source folder."""
+    if Path(out).resolve() == Path(source).resolve() or Path(source).resolve() in Path(out).resolve().parents:
+        raise ScannerError(f"--out {out} is inside the source folder {source}; the source is never written "
+                           f"to: choose a folder elsewhere")
 
 
 def check_files(paths: Sequence[Path], what: str) -> None:
