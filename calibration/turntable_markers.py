@@ -426,13 +426,17 @@ def plane_scale(camera_from_base: np.ndarray, points: np.ndarray) -> float:
 
 
 def corners_in_turntable(detection: MarkerDetection, layout: MarkerLayout, camera: CameraModel,
-                         camera_from_base: np.ndarray, angle_deg: float) -> dict[int, np.ndarray]:
-    """The markers seen in one view, their corners (4, 3) in the turntable frame (empty if fewer than two).
+                         camera_from_base: np.ndarray, angle_deg: float, *, min_markers: int = 2
+                         ) -> dict[int, np.ndarray]:
+    """The markers seen in one view, their corners (4, 3) in the turntable frame (empty if fewer than
+    ``min_markers``: two small squares leave the platform's tilt about the line between them loose).
 
     The view's platform pose comes from the markers alone; the turntable frame from
     ``camera_from_base`` and the view's reported ``angle_deg``. If the axis and the angles are
     right, every view gives the same corners.
     """
+    if sum(i in detection for i in layout.ids) < max(2, min_markers):
+        return {}
     found = layout_pose(detection, layout, camera)
     if found is None:
         return {}

@@ -204,26 +204,26 @@ def calibrate_laser_turntable(board_images: Sequence[Path], laser_images: Sequen
 
 
 def check_on_frames(frames_: Sequence[tuple[float, Path]], markers: MarkerAxisResult, calibration: RigCalibration,
-                    *, dictionary: str = "DICT_4X4_50", threads: int = 2) -> dict:
+                    *, dictionary: str = "DICT_4X4_50", threads: int = 2, min_markers: int = 3) -> dict:
     """The turntable model checked on frames the calibration did not use (e.g. the scan's own).
 
-    Each frame's platform markers (those not hidden by the object) give their corners in the
-    turntable frame through the calibrated axis and the frame's reported angle ``(angle_deg,
-    path)``; corners of frames half a turn apart must coincide, and ``adjacent`` (frames one
-    step apart) is the floor that the noise of one marker pose sets. Figures from
-    :func:`calibration.turntable_markers.corner_agreement`.
+    Each frame's platform markers (those not hidden by the object; frames showing at least
+    ``min_markers``) give their corners in the turntable frame through the calibrated axis and the
+    frame's reported angle ``(angle_deg, path)``; corners of frames half a turn apart must
+    coincide, and ``adjacent`` (frames one step apart) is the floor that the noise of one marker
+    pose sets. Figures from :func:`calibration.turntable_markers.corner_agreement`.
     """
     camera, base = calibration.camera, calibration.camera_from_base
 
     def corners(item):
         angle, path = item
         return corners_in_turntable(detect_markers(read_rgb(Path(path)), dictionary), markers.layout, camera, base,
-                                    angle)
+                                    angle, min_markers=min_markers)
 
     with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
         found = list(pool.map(corners, frames_))
     angles = [a for a, _ in frames_]
     step = 360.0 / len(frames_) if frames_ else 0.0
-    return {"frames": len(frames_), "frames_with_markers": sum(bool(c) for c in found),
+    return {"frames": len(frames_), "min_markers": min_markers, "frames_with_markers": sum(bool(c) for c in found),
             "half_turn": corner_agreement(found, pairs_apart(angles, 180.0)),
             "adjacent": corner_agreement(found, pairs_apart(angles, step))}

@@ -12,10 +12,11 @@ Half a turn: one laser and one camera see almost every surface point once per re
 by the sheet where it is in front of the axis), so range scans half a turn apart share almost
 no surface (0.2% of their points within 2 mm, normals alike): on the object that agreement is
 no figure of accuracy. What every view sees is the platform: the markers the object leaves
-visible in the scan frames (frames the calibration did not use) put their corners in the
-turntable frame through the calibrated axis and the reported angles, and frames half a turn
-apart agree to 0.88 mm (median), 2.5 mm (90th percentile), against 0.26 / 0.93 mm one step
-apart (one marker pose's noise); the spread is mostly around the axis (the stepper's angles).
+visible in the scan frames (frames the calibration did not use; those showing three markers)
+put their corners in the turntable frame through the calibrated axis and the reported angles,
+and frames half a turn apart agree to 0.66 mm (median), 2.1 mm (90th percentile), against 0.23 /
+0.74 mm one step apart (one marker pose's noise); the spread is mostly around the axis (the
+stepper's angles drift by +-0.3 deg over the turn).
 Skipped when ``../shared/data`` is absent.
 """
 
@@ -60,10 +61,11 @@ def test_the_capture_calibrates_with_this_projects_estimators(imported):
 
 def test_the_axis_holds_on_the_scan_frames_markers(imported):
     check = imported[1].calibration.quality["turntable"]["check_on_scan_frames"]
-    assert check["frames_with_markers"] > 250                                         # 296 of 320
+    assert check["frames_with_markers"] > 110                              # 144 of 320 show three markers
     half, step = check["half_turn"], check["adjacent"]
-    assert half["pairs"] > 80 and half["median_mm"] < 1.8 and half["p90_mm"] < 5.0    # 0.88 / 2.48 mm
-    assert step["median_mm"] < 0.55 and half["radial_mad_mm"] < 0.45                  # 0.26 mm; 0.22 mm
+    assert half["pairs"] > 40 and half["median_mm"] < 1.3 and half["p90_mm"] < 4.3    # 57 pairs: 0.66 / 2.13 mm
+    assert step["median_mm"] < 0.5 and step["p90_mm"] < 1.5                           # 0.23 / 0.74 mm
+    assert half["radial_mad_mm"] < 0.4 and half["tangential_mad_mm"] < 1.0            # 0.20 / 0.48 mm
 
 
 def test_one_closed_mesh_and_what_was_made_up(imported):
