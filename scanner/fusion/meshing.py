@@ -141,6 +141,28 @@ def compact(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np
     return v[used], inverse.reshape(-1, 3).astype(np.int64)
 
 
+def canonical_order(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same mesh with vertices sorted by (x, y, z) and triangles sorted, winding kept.
+
+    Open3D's parallel voxel hash map extracts the same surface in a different vertex order
+    from run to run; everything order-dependent downstream (hole filling, the evaluation's
+    seeded area sampling, the bytes of ``mesh.ply``) then varies in its last digits. In
+    canonical order a reconstruction is reproducible byte for byte. Each triangle is rotated
+    (not permuted) to start at its smallest index, so its orientation is unchanged.
+    """
+    v, t = _as_arrays(vertices, triangles)
+    if len(v) == 0:
+        return v, t
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    t = rank[t]
+    shift = np.argmin(t, axis=1)
+    t = np.take_along_axis(t, (shift[:, None] + np.arange(3)[None, :]) % 3, axis=1)
+    t = t[np.lexsort((t[:, 2], t[:, 1], t[:, 0]))] if len(t) else t
+    return v[order], t
+
+
 def triangle_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """(T,) area of each triangle, square metres."""
     v, t = _as_arrays(vertices, triangles)

@@ -92,11 +92,10 @@ def test_growing_the_block_table_does_not_change_the_result():
         volume.integrate(scan)
         meshes.append(volume.extract_mesh())
     assert len(meshes[0][0]) > 1000
-    # Extraction is multi-threaded, so compare the meshes independently of vertex order.
+    # Extraction is multi-threaded; the mesh comes out in canonical order, so it is identical.
     (v0, t0), (v1, t1) = meshes
-    np.testing.assert_array_equal(v0[np.lexsort(v0.T)], v1[np.lexsort(v1.T)])
-    corners = [np.sort(np.sort(v[t].reshape(len(t), 9), axis=1), axis=0) for v, t in meshes]
-    np.testing.assert_array_equal(corners[0], corners[1])
+    np.testing.assert_array_equal(v0, v1)
+    np.testing.assert_array_equal(t0, t1)
 
 
 def _plane_scan(camera, rays, depth_m, confidence) -> RangeScan:

@@ -78,3 +78,21 @@ def test_a_rim_pinched_at_a_vertex_splits_into_simple_loops():
     loops = boundary_loops(bow_tie)
     assert sorted(len(loop) for loop in loops) == [3, 3]
     assert all(len(set(loop.tolist())) == len(loop) for loop in loops)
+
+
+def test_canonical_order_is_the_same_for_any_vertex_and_triangle_order():
+    from scanner.fusion.meshing import canonical_order, signed_volume
+
+    mesh = o3d.geometry.TriangleMesh.create_sphere(radius=0.05, resolution=12)
+    v, t = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(len(v))
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(len(perm))
+    v2 = v[perm]
+    t2 = inverse[t][rng.permutation(len(t))]
+    t2 = np.roll(t2, 1, axis=1)            # the same winding, another starting corner
+    a, b = canonical_order(v, t), canonical_order(v2, t2)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert signed_volume(*a) == pytest.approx(signed_volume(v, t), rel=1e-12)   # winding kept
+    assert signed_volume(*a) > 0
