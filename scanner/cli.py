@@ -19,7 +19,7 @@ from calibration.errors import ScannerError
 log = logging.getLogger("scanner")
 
 #: Subcommand modules (in ``scanner.commands``), in the order ``scanner --help`` lists them.
-COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct"]
+COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "view"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,8 +43,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 
 
 def _setup_logging(verbosity: int) -> None:
+    from scanner.progress.terminal import BarSafeStream
+
     level = logging.WARNING if verbosity == 0 else logging.INFO if verbosity == 1 else logging.DEBUG
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    # Log lines, and warnings turned into log lines, are written above any progress bar, never into it.
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=BarSafeStream())
+    logging.captureWarnings(True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,6 +34,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--poses", type=int_at_least(6), default=14, help="hand-held board poses (default 14)")
     p.add_argument("--lasers", action="store_true", help="also calibrate the rig's laser planes")
     p.add_argument("--no-latency", action="store_true", help="do not measure the projector's latency")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
@@ -42,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
     from calibration.camera_model import CameraModel
     from calibration.rig_calibration import RigCalibration
+    from scanner.progress.terminal import bar_safe_input, shown
     from scanner.rig_calibration.laser_session import (
         calibrate_laser_folder,
         capture_laser_calibration,
@@ -60,11 +62,11 @@ def run(args: argparse.Namespace) -> int:
     folder = args.folder or args.out.with_name(args.out.stem + "-frames")
     rig_file = load_rig_file(args.rig)
     rig = build_rig(dataclasses.replace(rig_file, calibration=None))   # what is being calibrated
-    with rig:
+    with rig, shown(not args.no_progress):
         if rig.turntable is None:
             raise ScannerError(f"{args.rig} has no [turntable]: a calibration session needs one (calibrate a "
                                f"camera alone with 'scanner calibrate camera IMAGES...')")
-        operator = getattr(rig, "operator", None) or TerminalOperator()
+        operator = getattr(rig, "operator", None) or TerminalOperator(prompt=bar_safe_input)
         if rig.calibration is None:       # a stand-in until the camera is calibrated: holds the latency only
             w, h = rig.camera.resolution
             rig.calibration = RigCalibration(CameraModel.from_fov(w, h, hfov_deg=60.0), source="placeholder")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from calibration.errors import ScannerError
 from scanner.commands.args import int_at_least, name_values, positive_float
+from scanner.commands.view import add_view_options, live_view
 
 NAME = "demo"
 METHODS = ("gray", "phase", "colour", "laser")
@@ -51,6 +52,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_view_options(demo)
     return demo
 
 
@@ -60,6 +63,7 @@ def _f(value, fmt: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from scanner.demo.run import DemoOptions, run_demo
+    from scanner.progress.terminal import shown
 
     if args.views is not None and args.views > 3600:
         raise ScannerError(f"--views must be at most 3600, got {args.views}")
@@ -69,12 +73,19 @@ def run(args: argparse.Namespace) -> int:
         raise ScannerError(f"object file {args.object} does not exist; give the path of a PLY, OBJ or STL mesh")
     if len(args.method) > 1 and args.method_option:
         raise ScannerError("--method-option applies to one method; give a single --method with it")
-    report = run_demo(DemoOptions(out_dir=args.out, object_path=args.object, up=args.up, methods=args.method,
-                                  views=args.views, seed=args.seed, camera_width=args.camera_width,
-                                  voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
-                                  rig_options=name_values(args.rig_option, option="--rig-option"),
-                                  method_options=name_values(args.method_option, option="--method-option"),
-                                  register=False if args.no_registration else None, true_calibration=args.true_calibration))
+    options = DemoOptions(out_dir=args.out, object_path=args.object, up=args.up, methods=args.method,
+                          views=args.views, seed=args.seed, camera_width=args.camera_width,
+                          voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
+                          rig_options=name_values(args.rig_option, option="--rig-option"),
+                          method_options=name_values(args.method_option, option="--method-option"),
+                          register=False if args.no_registration else None, true_calibration=args.true_calibration)
+    with live_view(args, args.out), shown(not args.no_progress):
+        report = run_demo(options)
+        _print_summary(args, report)
+    return 0
+
+
+def _print_summary(args: argparse.Namespace, report: dict) -> None:
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']}; method {report['method']})")
@@ -96,4 +107,3 @@ def run(args: argparse.Namespace) -> int:
                   f"{_f(row['median_pct_diagonal'], '.4f'):>7} {_f(row['completeness'], '.3f'):>8} "
                   f"{_f(row['f_score'], '.3f'):>5} {row['watertight']!s:>10} {_f(row['capture_s'], '.0f'):>9}")
     print(f"report: {args.out / 'report.json'}  total {report['timings_s']['total']:.1f} s")
-    return 0

@@ -35,6 +35,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from scanner.progress.terminal import shown
     from scanner.sessions.folder import Session
     from scanner.sessions.reconstruct import default_options, reconstruct_session
 
@@ -50,10 +51,11 @@ def run(args: argparse.Namespace) -> int:
     options = default_options(session, register_views=not args.no_registration)
     if args.voxel_mm is not None:
         options = replace(options, voxel_m=args.voxel_mm / 1000.0)
-    result = reconstruct_session(session, options=options,
-                                 method_options=name_values(args.method_option, option="--method-option"),
-                                 from_stage=args.from_stage, mesh_path=args.out, progress=not args.no_progress,
-                                 calibration=calibration, work_dir=args.workdir)
+    with shown(not args.no_progress):
+        result = reconstruct_session(session, options=options,
+                                     method_options=name_values(args.method_option, option="--method-option"),
+                                     from_stage=args.from_stage, mesh_path=args.out, calibration=calibration,
+                                     work_dir=args.workdir)
     out = args.out or (args.workdir or args.session) / "mesh.ply"
     print(f"mesh: {out}  ({len(result.triangles)} triangles, watertight: {result.mesh_stats.watertight}); "
           f"{len(result.scans)} range scans, {sum(s.count for s in result.scans)} points")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from calibration.errors import ScannerError
 from scanner.commands.args import int_at_least
+from scanner.commands.view import add_view_options, live_view
 
 NAME = "scan"
 
@@ -35,6 +36,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_view_options(p)
     return p
 
 
@@ -43,22 +45,32 @@ def _resume_command(session: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from drivers.errors import DeviceError
-    from scanner.sessions.capture import CaptureFault
-    from scanner.sessions.start import resume_scan, start_scan
-
     if args.rig is not None and args.out is None:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
     if args.resume is not None and args.out is not None:
         raise ScannerError("--resume continues the session in place; drop --out")
     session_path = args.resume if args.resume is not None else args.out
+    from scanner.progress.terminal import shown
+
+    with live_view(args, session_path) as live, shown(not args.no_progress):
+        code = _scan(args, session_path)
+        if live is not None and code:
+            live.finish(f"stopped (exit status {code})")
+    return code
+
+
+def _scan(args: argparse.Namespace, session_path: Path) -> int:
+    from drivers.errors import DeviceError
+    from scanner.sessions.capture import CaptureFault
+    from scanner.sessions.start import resume_scan, start_scan
+
     previous = signal.getsignal(signal.SIGTERM)
 
     def on_term(signum, frame):
         raise Terminated()
 
     signal.signal(signal.SIGTERM, on_term)
-    progress = not args.no_progress
+    progress = not args.no_progress or args.view
     try:
         if args.resume is not None:
             outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)

@@ -52,6 +52,7 @@ from scanner.demo.report import (
 )
 from scanner.io.ply import read_ply
 from scanner.methods import method_names
+from scanner.progress.events import task
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
 
@@ -189,8 +190,10 @@ def run_demo(options: DemoOptions) -> dict:
             calibration = true_calibration
         else:
             t = time.perf_counter()
-            calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,
-                                            reopen=lambda width: _open_sim(options, options.methods[0], width))
+            with task("calibration", "calibration session (the simulated operator places the board)",
+                      enabled=options.progress):
+                calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,
+                                                reopen=lambda width: _open_sim(options, options.methods[0], width))
             timings["calibration"] = time.perf_counter() - t
     calibration.save(out / "calibration.json")
 
@@ -250,7 +253,8 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     timings.update({f"reconstruct_{k}": v for k, v in result.timings_s.items()})
     truth = read_ply(folder / "ground_truth" / "object_placed.ply")
     t = time.perf_counter()
-    accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles)
+    with task("evaluation", f"accuracy against the ground truth ({method})", enabled=options.progress):
+        accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles)
     timings["evaluation"] = time.perf_counter() - t
     write_previews(folder / "previews", result)
     report = {
@@ -268,10 +272,12 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     if calibration is not true_calibration:
         # Ground truth, for the report only: the same frames reconstructed with the true calibration.
         t = time.perf_counter()
-        twin = reconstruct_session(session, options=recon, progress=options.progress,
-                                   calibration=true_calibration, work_dir=folder / "true_calibration")
-        report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
-                                                            truth.triangles).to_dict()
+        with task("twin_reconstruction", f"twin reconstruction ({method}): the same frames with the TRUE "
+                  f"calibration, for the report's comparison only", enabled=options.progress):
+            twin = reconstruct_session(session, options=recon, progress=options.progress,
+                                       calibration=true_calibration, work_dir=folder / "true_calibration")
+            report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
+                                                                truth.triangles).to_dict()
         timings["reconstruct_true_calibration"] = time.perf_counter() - t
     write_text_atomic(folder / "report.json", json.dumps(report, indent=2, default=json_default))
     return report

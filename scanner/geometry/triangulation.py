@@ -75,6 +75,10 @@ def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out.ravel()[:n]
 
 
+# Decoding outliers give correspondences whose rays meet behind a device or nearly in parallel: their
+# depths come out infinite or huge, and the arithmetic on them overflows. Those pixels are dropped by
+# the validity test, so the warnings say nothing (and would break into a progress bar).
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")
 def triangulate(camera: CameraModel, projector: CameraModel, camera_from_projector: np.ndarray,
                 proj_x: np.ndarray, proj_y: np.ndarray, *, confidence: np.ndarray | None = None,
                 options: TriangulationOptions = TriangulationOptions()) -> RangeScan:

@@ -32,3 +32,17 @@ def to_grey(images: np.ndarray) -> np.ndarray:
     if images.ndim == 3 and images.shape[2] == 3:
         return cv2.cvtColor(images, cv2.COLOR_RGB2GRAY)
     return images
+
+
+def read_8bit(path: Path) -> np.ndarray:
+    """A stored frame as 8-bit grey or RGB, for showing it (16-bit frames keep their top byte)."""
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ScannerError(f"cannot read image {path}; check the file")
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+    return image

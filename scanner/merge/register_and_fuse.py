@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
@@ -27,6 +26,7 @@ from scanner.fusion import meshing
 from scanner.fusion.platform_closure import close_on_platform
 from scanner.fusion.tsdf import TsdfVolume
 from scanner.geometry.range_scan import RangeScan
+from scanner.progress.events import task
 from scanner.registration.multiview import RegistrationOptions, RegistrationResult, register_views
 
 log = logging.getLogger(__name__)
@@ -103,20 +103,29 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
          timings: dict[str, list[float]] | None = None):
     """Stage 3: TSDF fusion and meshing."""
     volume = TsdfVolume(voxel_m=options.voxel_m)
-    for scan in tqdm(scans, desc="fuse", unit="view", disable=not progress, leave=False):
-        t0 = time.perf_counter()
-        volume.integrate(scan)
-        if timings is not None:
-            timings.setdefault("integrate", []).append(time.perf_counter() - t0)
-    v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
-    if len(f) == 0:
-        raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
-                           "check the calibration and that the object is lit")
-    v, f, _ = meshing.remove_small_components(v, f, min_area_fraction=options.min_component_fraction)
-    if options.close_on_platform:
-        # Coarse volumes end their surface further above the platform: allow a few voxels.
-        rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
-        v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
-        log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
-    return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
-                              max_hole_radius_m=options.max_hole_radius_m)
+    with task("fusion", "fusing the views (TSDF)", total=len(scans), unit="view", enabled=progress) as bar:
+        for scan in scans:
+            t0 = time.perf_counter()
+            volume.integrate(scan)
+            if timings is not None:
+                timings.setdefault("integrate", []).append(time.perf_counter() - t0)
+            bar.advance()
+    with task("meshing", "meshing", total=4, unit="step", enabled=progress) as bar:
+        bar.update(step="marching cubes")
+        v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
+        if len(f) == 0:
+            raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
+                               "check the calibration and that the object is lit")
+        bar.advance(step="small pieces")
+        v, f, _ = meshing.remove_small_components(v, f, min_area_fraction=options.min_component_fraction)
+        bar.advance(step="closing on the platform")
+        if options.close_on_platform:
+            # Coarse volumes end their surface further above the platform: allow a few voxels.
+            rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
+            v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
+            log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
+        bar.advance(step="clean-up")
+        mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+                                  max_hole_radius_m=options.max_hole_radius_m)
+        bar.advance(step="done")
+    return mesh

@@ -196,6 +196,11 @@ class ScanMethod(ABC):
                                f"the {self.name} method cannot decode it")
         return tuple(size)
 
+    def scan_count(self, stations: int) -> int | None:
+        """How many range scans :meth:`range_scans` yields for ``stations`` captured stations (for
+        progress; None if not known in advance). Default: one per station."""
+        return stations
+
     @abstractmethod
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:

@@ -31,6 +31,7 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
+from scanner.progress.events import iterate
 from scanner.views.laser_sectors import (
     LaserScanOptions,
     accumulate_sectors,
@@ -101,6 +102,9 @@ class LaserLineMethod(ScanMethod):
             FrameSpec(f"laser{i}", lasers=tuple(k == i for k in range(n)), exposure_s=exposure) for i in range(n))
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
+    def scan_count(self, stations: int) -> int | None:
+        return min(self.options.sectors, stations)      # one per sector that holds a station
+
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
         n = self.options.lasers
@@ -114,7 +118,7 @@ class LaserLineMethod(ScanMethod):
         allowed = [allowed_pixels(camera, p, base, volume, margin_m=options.volume_margin_m) for p in planes]
         stations, t_stripe, t_tri, counts = [], 0.0, 0.0, []
         names = frame_names(n)
-        for st in reader.captured_stations():
+        for st in iterate(reader.captured_stations(), "laser_stripes", "laser stripes", unit="station"):
             frames = reader.load_frames(st.index, names)
             if frames.shape[1:3] != camera.shape:
                 raise ScannerError(f"station {st.index}: frames are {frames.shape[2]}x{frames.shape[1]} but the "

@@ -41,6 +41,7 @@ from calibration.rig_calibration import RigCalibration
 from drivers.rig import Rig
 from scanner.decoding.laser_stripe import StripeOptions, find_stripe, laser_signal
 from scanner.io.images import to_grey, write_png
+from scanner.progress.events import iterate
 
 log = logging.getLogger(__name__)
 
@@ -160,7 +161,8 @@ def capture_laser_calibration(folder: Path, rig: Rig, *, operator=None,
     operator.use_board(options.board)
     n = rig.laser.count
     records = []
-    for i in range(options.poses):
+    for i in iterate(range(options.poses), "laser_calibration_capture", "laser calibration: board views",
+                     unit="pose"):
         operator.place_board(i)
         names = {"off": f"pose_{i:02d}_off.png"}
         for k in range(n):
@@ -187,7 +189,8 @@ def calibrate_laser_folder(folder: Path, camera: CameraModel, *,
     board = parse_board(manifest["board"])
     n = int(manifest["lasers"])
     views = []
-    for rec in manifest["poses"]:
+    for rec in iterate(manifest["poses"], "laser_calibration_estimate", "laser calibration: stripes on the board",
+                       unit="pose"):
         off = _read(folder / rec["off"])
         on = [_read(folder / rec[f"laser{k}"]) for k in range(n)]
         for image, name in zip([off, *on], [rec["off"], *(rec[f"laser{k}"] for k in range(n))]):

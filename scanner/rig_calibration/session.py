@@ -37,7 +37,8 @@ from drivers.errors import DeviceError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.decoding.graycode import GrayCodeSequence, PatternSpec, gray_code_sequence
-from scanner.io.images import to_grey, write_png
+from scanner.io.images import read_8bit, to_grey, write_png
+from scanner.progress.events import artifact, task
 from scanner.rig_calibration.from_frames import (
     calibrate_camera_from_poses,
     calibrate_projector_from_poses,
@@ -45,7 +46,7 @@ from scanner.rig_calibration.from_frames import (
     fit_turntable_from_folders,
 )
 from scanner.rig_calibration.projector_latency import settle_frames
-from scanner.rig_calibration.view_capture import capture_view, completed_view, timestamp
+from scanner.rig_calibration.view_capture import capture_view, completed_view, timestamp, view_dir
 
 log = logging.getLogger(__name__)
 
@@ -229,6 +230,11 @@ def _captured(folder: Path, options: CalibrationSessionOptions, *, projector: bo
             and completed_view(folder / "platform", 0) is not None)
 
 
+def _show_frame(folder: Path, record, what: str) -> None:
+    """Offer a view's first frame (the white one) to a live display."""
+    artifact("frame", lambda: read_8bit(view_dir(folder, record.index) / record.frames[0].file), view=what)
+
+
 def _capture(folder: Path, rig: Rig, operator: BoardOperator | None, options: CalibrationSessionOptions,
              projector_size: tuple[int, int]) -> None:
     """Capture whatever is missing from the session folder."""
@@ -242,36 +248,52 @@ def _capture(folder: Path, rig: Rig, operator: BoardOperator | None, options: Ca
     gray = white if projector_size is None else gray_code_sequence(*projector_size)
     cam, proj, tt = rig.camera, rig.projector, rig.turntable
     settle = settle_frames(rig.calibration)     # the projector's measured latency, if known
-    for i in range(options.hand_poses):
-        if completed_view(folder / "poses", i) is None:
-            operator.place_board(i)
-            capture_view(folder / "poses", i, 0.0, camera=cam, projector=proj, turntable=None, sequence=gray,
-                         settle_frames=settle)
-    if proj is not None and not (folder / "response" / "response.json").exists():
-        operator.place_board(0)
-        _capture_response(folder / "response", rig, options.grey_levels, options.exposure_factors)
+    hand = [i for i in range(options.hand_poses) if completed_view(folder / "poses", i) is None]
+    response = proj is not None and not (folder / "response" / "response.json").exists()
     standing = [i for i in range(len(options.turntable_angles_deg))
                 if completed_view(folder / "turntable", i) is None]
-    tt.set_motor(True)
-    if len(standing) == len(options.turntable_angles_deg):
-        tt.home()          # a resumed session keeps the zero of its first run (the platform was returned)
-    try:
-        if standing:
-            operator.place_on_platform(flat=False)
-        for i in standing:
-            capture_view(folder / "turntable", i, options.turntable_angles_deg[i], camera=cam, projector=proj,
-                         turntable=tt, sequence=white, settle_frames=settle)
-        if completed_view(folder / "platform", 0) is None:
-            tt.rotate_to(0.0)
-            operator.place_on_platform(flat=True)
-            capture_view(folder / "platform", 0, 0.0, camera=cam, projector=proj, turntable=tt, sequence=white,
-                         settle_frames=settle)
-    finally:
-        # Back to zero, so an interrupted session resumes from the same zero (no home sensor).
+    platform = completed_view(folder / "platform", 0) is None
+    with task("calibration_capture", "calibration session: board views", unit="view",
+              total=len(hand) + response + len(standing) + platform) as bar:
+        for i in hand:
+            bar.update(step=f"hand-held pose {i + 1}/{options.hand_poses}")
+            operator.place_board(i)
+            record = capture_view(folder / "poses", i, 0.0, camera=cam, projector=proj, turntable=None,
+                                  sequence=gray, settle_frames=settle)
+            bar.advance()
+            _show_frame(folder / "poses", record, f"hand-held pose {i + 1}")
+        if response:
+            bar.update(step="projector and camera response")
+            operator.place_board(0)
+            _capture_response(folder / "response", rig, options.grey_levels, options.exposure_factors)
+            bar.advance()
+        tt.set_motor(True)
+        if len(standing) == len(options.turntable_angles_deg):
+            tt.home()      # a resumed session keeps the zero of its first run (the platform was returned)
         try:
-            tt.rotate_to(0.0)
-        except DeviceError as e:
-            log.warning("could not turn the platform back to zero (%s); turn it back by hand before resuming", e)
+            if standing:
+                operator.place_on_platform(flat=False)
+            for i in standing:
+                bar.update(step=f"board on the turntable at {options.turntable_angles_deg[i]:g} deg")
+                record = capture_view(folder / "turntable", i, options.turntable_angles_deg[i], camera=cam,
+                                      projector=proj, turntable=tt, sequence=white, settle_frames=settle)
+                bar.advance()
+                _show_frame(folder / "turntable", record, f"turntable {options.turntable_angles_deg[i]:g} deg")
+            if platform:
+                bar.update(step="board flat on the platform")
+                tt.rotate_to(0.0)
+                operator.place_on_platform(flat=True)
+                record = capture_view(folder / "platform", 0, 0.0, camera=cam, projector=proj, turntable=tt,
+                                      sequence=white, settle_frames=settle)
+                bar.advance()
+                _show_frame(folder / "platform", record, "platform")
+        finally:
+            # Back to zero, so an interrupted session resumes from the same zero (no home sensor).
+            try:
+                tt.rotate_to(0.0)
+            except DeviceError as e:
+                log.warning("could not turn the platform back to zero (%s); turn it back by hand before resuming",
+                            e)
     if hasattr(operator, "remove_board"):
         operator.remove_board()
 
@@ -281,19 +303,29 @@ def calibrate_folder(folder: Path, *, options: CalibrationSessionOptions,
     """Estimate every part from a session folder's frames (no devices needed; no projector: camera and axis)."""
     folder = Path(folder)
     board = parse_board(options.board)
-    cam = calibrate_camera_from_poses(folder / "poses", board, options=options.camera)
-    log.info("camera: rms %.3f px over %d views", cam.rms_px, len(cam.per_view_rms_px))
-    if projector_size is None:
-        axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, cam.camera,
+    with task("calibration_estimate", "calibration: estimating", total=2 if projector_size is None else 4,
+              unit="step", step="camera intrinsics") as bar:
+        cam = calibrate_camera_from_poses(folder / "poses", board, options=options.camera)
+        log.info("camera: rms %.3f px over %d views", cam.rms_px, len(cam.per_view_rms_px))
+        if projector_size is None:
+            bar.advance(step="turntable axis")
+            axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, cam.camera,
+                                              board_thickness_m=options.board_thickness_m)
+            bar.advance(step="done")
+            return RigCalibration(camera=cam.camera, camera_from_base=axis.camera_from_base, source="estimated",
+                                  quality={"camera": cam.quality(), "turntable": axis.quality(),
+                                           "board": options.board})
+        bar.advance(step="projector and camera-projector pose")
+        proj = calibrate_projector_from_poses(folder / "poses", board, cam, projector_size,
+                                              options=options.projector)
+        log.info("projector: rms %.3f px, stereo rms %.3f px", proj.projector_rms_px, proj.stereo_rms_px)
+        bar.advance(step="projector response")
+        response, camera_gamma = fit_response_from_folder(folder / "response")
+        bar.advance(step="turntable axis")
+        axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, proj.camera,
                                           board_thickness_m=options.board_thickness_m)
-        return RigCalibration(camera=cam.camera, camera_from_base=axis.camera_from_base, source="estimated",
-                              quality={"camera": cam.quality(), "turntable": axis.quality(), "board": options.board})
-    proj = calibrate_projector_from_poses(folder / "poses", board, cam, projector_size, options=options.projector)
-    log.info("projector: rms %.3f px, stereo rms %.3f px", proj.projector_rms_px, proj.stereo_rms_px)
-    response, camera_gamma = fit_response_from_folder(folder / "response")
-    axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, proj.camera,
-                                      board_thickness_m=options.board_thickness_m)
-    log.info("turntable: residual %.3f mm rms", axis.residual_rms_mm)
+        log.info("turntable: residual %.3f mm rms", axis.residual_rms_mm)
+        bar.advance(step="done")
     camera_quality = cam.quality()
     camera_quality["refined_with_projector"] = bool(options.projector.refine_intrinsics)
     return RigCalibration(

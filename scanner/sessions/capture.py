@@ -23,6 +23,7 @@ resume. Nothing here knows whether the devices are real or simulated.
 
 from __future__ import annotations
 
+import functools
 import logging
 import shutil
 import time
@@ -34,14 +35,14 @@ from typing import TypeVar
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from calibration.errors import ScannerError
 from drivers.errors import DeviceError
 from drivers.frame import Frame
 from drivers.rig import Rig
-from scanner.io.images import write_png
+from scanner.io.images import read_8bit, write_png
 from scanner.methods.base import FrameSpec, ScanMethod, Station
+from scanner.progress.events import artifact, task
 from scanner.sessions.folder import FrameRecord, Session, StationRecord
 
 log = logging.getLogger(__name__)
@@ -256,6 +257,11 @@ def _return_to_start(rig: Rig) -> None:
                     "by hand before resuming", e)
 
 
+def _first_image(session: Session, record: StationRecord) -> np.ndarray:
+    """The station's first frame (for a live view: the white frame of structured light), as stored."""
+    return read_8bit(session.station_dir(record.index) / record.frames[0].file)
+
+
 def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: FaultPolicy = FaultPolicy(),
                     progress: bool = False, after_station: Callable[[StationRecord], None] | None = None
                     ) -> CaptureSummary:
@@ -293,11 +299,17 @@ def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: F
         cap.attempt(lambda: rig.turntable.set_motor(True), "turntable motor on", todo[0].index, [])
         cap.attempt(rig.turntable.home, "turntable home", todo[0].index, [])
     try:
-        for st in tqdm(todo, desc="capture", unit="station", disable=not progress):
-            record = cap.station(st)
-            summary.captured.append(st.index)
-            if after_station is not None:
-                after_station(record)
+        with task("capture", f"capture ({method.name})", total=len(todo), unit="station",
+                  enabled=progress) as bar:
+            for st in todo:
+                bar.update(station=st.index, angle_deg=st.angle_deg)
+                record = cap.station(st)
+                summary.captured.append(st.index)
+                if after_station is not None:
+                    after_station(record)
+                bar.advance()
+                artifact("frame", functools.partial(_first_image, session, record), enabled=progress,
+                         station=st.index, angle_deg=record.angle_deg)
     finally:
         try:
             rig.camera.exposure_s = cap.base_exposure_s

@@ -16,6 +16,7 @@ calibration (say, a later, better one) can be used instead of the session's;
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
@@ -24,7 +25,6 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
@@ -32,8 +32,11 @@ from calibration.rig_calibration import RigCalibration
 from scanner import __version__
 from scanner.geometry.range_scan import RangeScan
 from scanner.geometry.working_volume import WorkingVolume
+from scanner.io import previews
 from scanner.io.ply import write_ply
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.methods.base import MethodScan
+from scanner.progress.events import artifact, task
 from scanner.registration.multiview import RegistrationOptions
 from scanner.sessions.folder import Session
 from scanner.sessions.start import session_method
@@ -62,6 +65,22 @@ def default_options(session: Session, *, voxel_m: float | None = None, register_
     return options
 
 
+def decoded_preview(ms: MethodScan) -> np.ndarray:
+    """An RGB picture of a view's decoding: the projector column each pixel saw (structured light),
+    else the range scan's depth; black where nothing was decoded."""
+    proj_x = getattr(ms.products, "projector_x", None)
+    if proj_x is not None and np.shape(proj_x) == ms.scan.valid.shape:
+        return previews.colour_map(proj_x, np.isfinite(proj_x))
+    return previews.colour_map(ms.scan.depth, ms.scan.valid)
+
+
+def preview_points(scan: RangeScan, *, max_points: int = 20_000) -> np.ndarray:
+    """Up to ``max_points`` of a range scan's points in the turntable frame, (N, 3) float32 (evenly thinned)."""
+    points = scan.world_points()[0]
+    step = max(1, -(-len(points) // max_points))
+    return np.ascontiguousarray(points[::step], dtype=np.float32)
+
+
 def _build_scans(session: Session, calibration: RigCalibration, work: Path,
                  method_options: Mapping[str, str] | None, progress: bool, per_view: dict[str, list[float]]):
     m = session.manifest
@@ -74,17 +93,22 @@ def _build_scans(session: Session, calibration: RigCalibration, work: Path,
     for stale in (folder / "index.json", work / "poses.json"):
         stale.unlink(missing_ok=True)
     stream = method.range_scans(session, calibration, volume=volume)
-    for ms in tqdm(stream, desc="range scans", unit="scan", disable=not progress, leave=False):
-        t = time.perf_counter()
-        ms.scan.save(folder / f"{ms.label}.npz")
-        per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
-        for k, v in ms.timings_s.items():
-            per_view.setdefault(k, []).append(v)
-        if ms.scan.count == 0:
-            log.warning("%s produced no points inside the working volume", ms.label)
-        first = first if first is not None else ms.products
-        scans.append(ms.scan)
-        labels.append(ms.label)
+    total = method.scan_count(len(session.captured_stations()))
+    with task("range_scans", f"range scans ({method.name})", total=total, unit="scan", enabled=progress) as bar:
+        for ms in stream:
+            t = time.perf_counter()
+            ms.scan.save(folder / f"{ms.label}.npz")
+            per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
+            for k, v in ms.timings_s.items():
+                per_view.setdefault(k, []).append(v)
+            if ms.scan.count == 0:
+                log.warning("%s produced no points inside the working volume", ms.label)
+            first = first if first is not None else ms.products
+            scans.append(ms.scan)
+            labels.append(ms.label)
+            bar.advance(scan=ms.label, points=ms.scan.count)
+            artifact("decoded_map", functools.partial(decoded_preview, ms), enabled=progress, label=ms.label)
+            artifact("points", functools.partial(preview_points, ms.scan), enabled=progress, label=ms.label)
     if sum(s.count for s in scans) == 0:
         raise ScannerError("no station produced any 3D points inside the working volume: is the object lit "
                            "and inside the working volume, and the calibration right?")
@@ -147,7 +171,10 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     if from_stage == "mesh":
         scans = _load_poses(work, scans)
     else:
-        reg = register(work, scans, options)
+        with task("registration", "registering the views (ICP, pose graph)", total=len(scans), unit="view",
+                  enabled=progress and options.registration is not None) as bar:
+            reg = register(work, scans, options)
+            bar.advance(len(scans))
         if reg is not None:
             scans = reg.apply(scans)
     timings["registration"] = time.perf_counter() - t
@@ -157,6 +184,7 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     out = mesh_path or work / "mesh.ply"
     write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
               comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    artifact("mesh", lambda: Path(out), enabled=progress, triangles=len(mesh.triangles))
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
