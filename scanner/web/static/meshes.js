@@ -95,9 +95,12 @@ export function applyErrorMap(group, distances, maxM) {
   const mesh = group.children[0];
   if (!mesh || mesh.geometry.getAttribute('position').count !== distances.length) return false;
   const colours = new Float32Array(distances.length * 3);
-  for (let i = 0; i < distances.length; i++) colours.set(ramp(distances[i] / maxM), 3 * i);
+  const c = new THREE.Color();
+  for (let i = 0; i < distances.length; i++) {
+    c.setRGB(...ramp(distances[i] / maxM), THREE.SRGBColorSpace);   // the legend's colours, in working space
+    colours.set([c.r, c.g, c.b], 3 * i);
+  }
   const attr = new THREE.BufferAttribute(colours, 3);
-  attr.colorSpace = THREE.LinearSRGBColorSpace;
   mesh.geometry.setAttribute('errorColour', attr);
   return true;
 }

@@ -267,5 +267,10 @@ window.scannerViewer = {
   setView: (name) => { viewer.setView(name); viewer.view.renderNow(); },
   measurement: () => viewer.tool.last,
   metresPerPixel: () => viewer.view.metresPerPixel(),
+  boundsMetres: () => {
+    if (!viewer.current) return null;
+    const b = boxOf(viewer.current.group);
+    return { min: b.min.toArray(), max: b.max.toArray() };
+  },
 };
 viewer.start();

@@ -66,3 +66,23 @@ def test_nothing_decoded_gives_an_empty_scan():
     nan = np.full((24, 32), np.nan, np.float32)
     scan = triangulate(cam, proj, frames.make_transform(np.eye(3), [0.2, 0, 0]), nan, nan)
     assert scan.count == 0 and not scan.valid.any()
+
+
+def test_decoding_outliers_are_dropped_without_runtime_warnings():
+    """Random correspondences (a decoder's outliers) meet behind the devices or nearly in parallel: their
+    arithmetic overflows, which must not surface as RuntimeWarnings (they broke into progress bars)."""
+    import warnings
+
+    cam, proj, c_from_p = _rig()
+    truth, _, _ = _plane_truth(cam)
+    uv, _ = proj.project(frames.apply(frames.invert(c_from_p), truth))
+    rng = np.random.default_rng(0)
+    outliers = rng.random(cam.shape) < 0.3
+    px = np.where(outliers, rng.uniform(-5 * proj.width, 5 * proj.width, cam.shape), uv[..., 0]).astype(np.float32)
+    py = np.where(outliers, rng.uniform(0, proj.height, cam.shape), uv[..., 1]).astype(np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        scan = triangulate(cam, proj, c_from_p, px, py)
+    good = scan.valid & ~outliers
+    assert good.sum() > 0.4 * (~outliers).sum()
+    assert np.median(np.linalg.norm(scan.points[good] - truth[good], axis=-1)) < 1e-5
