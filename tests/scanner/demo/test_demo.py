@@ -1,6 +1,7 @@
 """End to end: a small simulated turntable scan, checked against the simulator's ground truth."""
 
 import json
+import types
 
 import numpy as np
 import pytest
@@ -8,16 +9,23 @@ import pytest
 from calibration.errors import ScannerError
 from scanner.demo.run import DemoOptions, run_demo
 from scanner.io.ply import read_ply
+from scanner.progress.events import ArtifactEvent, TaskEvent, subscribed
 from sim.world.objects import builtin_object
 
 pytestmark = pytest.mark.slow
 
 
+#: The progress events of the module's demo run (tasks, notes, artifacts offered).
+EVENTS: list = []
+
+
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, progress=False)
-    return out, options, run_demo(options)
+    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3)
+    with subscribed(types.SimpleNamespace(handle=EVENTS.append)):
+        report = run_demo(options)
+    return out, options, report
 
 
 def test_demo_writes_a_metric_watertight_mesh(demo_run):
@@ -40,6 +48,31 @@ def test_demo_writes_a_metric_watertight_mesh(demo_run):
     assert (out / "scan_gray" / "true_calibration" / "mesh.ply").exists()
     # The session is an ordinary one: 'scanner reconstruct' reprocesses it offline.
     assert json.loads((out / "scan_gray" / "session.json").read_text())["method"] == "gray"
+
+
+def test_every_stage_reports_progress_and_the_twin_says_what_it_is(demo_run):
+    starts = {e.id: e for e in EVENTS if isinstance(e, TaskEvent) and e.kind == "start"}
+    ends = [e for e in EVENTS if isinstance(e, TaskEvent) and e.kind == "end"]
+    stages = [e.stage for e in starts.values()]
+    for stage in ("calibration", "calibration_capture", "calibration_estimate", "capture", "range_scans",
+                  "registration", "fusion", "meshing", "evaluation", "twin_reconstruction"):
+        assert stage in stages, stage
+    by_stage = {e.stage: e for e in ends}
+    # The calibration session (silent for over a minute before) counts its board views and estimates.
+    views = by_stage["calibration_capture"]
+    assert views.total == 14 + 1 + 7 + 1 and views.done == views.total and starts[views.parent].stage == "calibration"
+    assert by_stage["calibration_estimate"].done == 4 and by_stage["capture"].done == 8
+    # The twin reconstruction names itself, and its range scans and fusion run inside it.
+    twin = next(e for e in starts.values() if e.stage == "twin_reconstruction")
+    assert "TRUE calibration" in twin.label and "report" in twin.label
+    inside = [e.stage for e in starts.values() if e.parent == twin.id]
+    assert "range_scans" in inside and "fusion" in inside
+    assert not any(e.failed for e in ends)
+    offered = {e.name: e for e in EVENTS if isinstance(e, ArtifactEvent)}
+    assert set(offered) >= {"frame", "decoded_map", "points", "mesh"}
+    decoded = offered["decoded_map"].value()
+    assert decoded.shape == (256, 320, 3) and decoded.dtype == np.uint8 and decoded.any()
+    assert offered["points"].value().shape[1] == 3
 
 
 def test_object_placed_is_the_input_moved_rigidly(demo_run):
@@ -67,7 +100,7 @@ def test_rerun_resumes_without_recapturing(demo_run):
 
 
 def test_resume_with_other_settings_is_refused(demo_run):
-    out, options, _ = demo_run
+    _out, options, _ = demo_run
     from dataclasses import replace
     with pytest.raises(ScannerError, match="other settings"):
         run_demo(replace(options, views=9))
@@ -78,7 +111,7 @@ def test_incomplete_station_is_captured_again(tmp_path):
     run_demo(options)
     station = tmp_path / "scan_gray" / "frames" / "station_001"
     (station / "station.json").unlink()          # as if the process died before the station was complete
-    first = sorted(station.glob("*.png"))[0]
+    first = min(station.glob("*.png"))
     first.write_bytes(b"half a file")
     report = run_demo(options)
     assert json.loads((station / "station.json").read_text())["index"] == 1

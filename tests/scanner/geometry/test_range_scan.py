@@ -42,6 +42,6 @@ def test_damaged_file_is_a_clear_error(tmp_path):
 
 def test_world_points_follow_the_pose():
     scan = _scan()
-    p, n, c = scan.world_points()
+    p, _n, c = scan.world_points()
     assert np.allclose(p, scan.points[scan.valid] + [0.1, -0.2, 0.3], atol=1e-6)
     assert len(c) == scan.count

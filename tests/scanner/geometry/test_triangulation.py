@@ -28,8 +28,8 @@ def _plane_truth(cam):
 
 def test_triangulate_known_plane_subpixel():
     cam, proj, c_from_p = _rig()
-    truth, n, d = _plane_truth(cam)
-    uv, z = proj.project(frames.apply(frames.invert(c_from_p), truth))
+    truth, n, _d = _plane_truth(cam)
+    uv, _z = proj.project(frames.apply(frames.invert(c_from_p), truth))
     inside = (uv[..., 0] > 0) & (uv[..., 0] < proj.width - 1) & (uv[..., 1] > 0) & (uv[..., 1] < proj.height - 1)
     px = np.where(inside, uv[..., 0], np.nan)
     py = np.where(inside, uv[..., 1], np.nan)

@@ -28,12 +28,11 @@ def _recorder():
 
 def test_tasks_nest_and_report_their_counts():
     events, sink = _recorder()
-    with subscribed(sink):
-        with task("demo", "the demo") as outer:
-            for _ in iterate([1, 2, 3], "capture", "capture (gray)", unit="station"):
-                pass
-            outer.update(step="evaluation")
-            note("reconstructing again with the true calibration")
+    with subscribed(sink), task("demo", "the demo") as outer:
+        for _ in iterate([1, 2, 3], "capture", "capture (gray)", unit="station"):
+            pass
+        outer.update(step="evaluation")
+        note("reconstructing again with the true calibration")
     tasks = [e for e in events if isinstance(e, TaskEvent)]
     start = [e for e in tasks if e.kind == "start"]
     assert [e.stage for e in start] == ["demo", "capture"]
@@ -92,10 +91,10 @@ def test_a_failing_display_never_stops_the_work(caplog):
     def broken(event):
         raise ValueError("display broke")
 
-    with subscribed(types.SimpleNamespace(handle=broken)), caplog.at_level(logging.WARNING):
-        with task("capture", "capture") as t:
-            t.advance()
-    assert "display broke" in caplog.text or "failed" in caplog.text
+    with subscribed(types.SimpleNamespace(handle=broken)), caplog.at_level(logging.WARNING), \
+            task("capture", "capture") as t:
+        t.advance()
+    assert "progress display SimpleNamespace failed" in caplog.text and "display broke" in caplog.text
 
 
 def test_terminal_lines_without_a_terminal():
@@ -119,11 +118,10 @@ def test_terminal_bars_and_log_lines_above_them():
     log.addHandler(handler)
     log.propagate = False
     try:
-        with subscribed(sink):
-            with task("fusion", "fusing the views (TSDF)", total=3, unit="view") as t:
-                t.advance()
-                log.warning("a warning while a bar is drawn")
-                t.advance(2)
+        with subscribed(sink), task("fusion", "fusing the views (TSDF)", total=3, unit="view") as t:
+            t.advance()
+            log.warning("a warning while a bar is drawn")
+            t.advance(2)
         sink.close()
     finally:
         log.removeHandler(handler)

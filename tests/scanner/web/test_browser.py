@@ -1,26 +1,28 @@
 """The viewer in headless Chromium (Debian's package, driven by Playwright), with the network blocked.
 
-The Done-when of issue 13: on a demo folder the mesh is drawn where it should be (from the screenshot)
-and the distance tool reads a known distance within 0.1 mm. The folder is made here around a box of
-known size (tests.scanner.web.helpers); the end-to-end run of ``scanner demo --view`` (in
-tests/scanner/commands/test_cli_view.py) shows a real demo's mesh the same way.
+The Done-when of issue 13: ``scanner view`` started on a demo folder; from the screenshot, the mesh is
+drawn where it should be; from the page, the distance tool reads a known distance within 0.1 mm. The
+folder is made here around a box of known size (tests.scanner.web.helpers); the end-to-end run of
+``scanner demo --view`` (tests/scanner/commands/test_cli_view.py) shows a real demo's mesh the same way.
 """
 
 from __future__ import annotations
 
-import shutil
-import tempfile
-import time
+import os
+import re
+import signal
+import subprocess
+import sys
 
-import cv2
 import numpy as np
 import pytest
 
 from scanner.progress.events import artifact, subscribed, task
-from scanner.web import assets
 from scanner.web.content import target_for
 from scanner.web.live import LiveFeed
 from scanner.web.server import ViewerServer
+from tests.paths import ROOT
+from tests.scanner.web.browser import Page, _object_pixels, drawn_where_expected
 from tests.scanner.web.helpers import (
     BOX_M,
     TRUTH_OFFSET_M,
@@ -32,108 +34,28 @@ from tests.scanner.web.helpers import (
     write_stl_mm,
 )
 
-CHROMIUM = shutil.which("chromium")
-#: What Chromium needs here: no sandbox (root), software GL, and none of its own network traffic.
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync"]
-BACKGROUND = np.array([0x1d, 0x20, 0x23])       # the page's background (RGB)
-OVERLAYS = ["scalebar", "units-note", "legend", "readout", "hint", "status"]
-
 
 @pytest.fixture(scope="module")
-def browser():
-    if CHROMIUM is None:
-        pytest.skip("Debian's chromium is not installed ('bash .ci/setup' installs it with apt-get; where apt "
-                    "cannot, the viewer's browser tests cannot run)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
-    if assets.three_problem():
-        pytest.skip(f"{assets.three_problem()}: run 'bash .ci/setup'")
-    with sync_api.sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
-        context = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
-                                                       viewport={"width": 1200, "height": 800})
-        yield context
-        context.close()
-
-
-class Page:
-    """A page of the viewer with every request that does not go to it blocked and recorded."""
-
-    def __init__(self, context, url: str) -> None:
-        self.origin = url.rstrip("/") + "/"
-        self.page = context.new_page()
-        self.outside: list[str] = []
-        self.errors: list[str] = []
-        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
-        self.page.route("**/*", self._route)
-        self.page.goto(url)
-
-    def _route(self, route) -> None:
-        if route.request.url.startswith((self.origin, "data:")):
-            route.continue_()
-        else:
-            self.outside.append(route.request.url)
-            route.abort()
-
-    def js(self, expression: str, arg=None):
-        return self.page.evaluate(expression, arg)
-
-    def wait_for(self, expression: str, timeout_s: float = 30.0):
-        return self.page.wait_for_function(expression, timeout=timeout_s * 1000)
-
-    def wait_for_mesh(self) -> None:
-        self.wait_for("() => document.body.dataset.mesh !== undefined")
-        self.js("() => window.scannerViewer.ready")
-
-    def screenshot(self) -> np.ndarray:
-        png = self.page.screenshot()
-        return cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-
-    def rect(self, selector: str) -> dict:
-        return self.js("(s) => { const r = document.querySelector(s).getBoundingClientRect(); "
-                       "return {x: r.left, y: r.top, w: r.width, h: r.height}; }", selector)
-
-    def close(self) -> None:
-        self.page.close()
-
-
-def _projected_box(page: Page, lo, hi) -> tuple[float, float, float, float]:
-    corners = [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    pts = [page.js("(p) => window.scannerViewer.toScreen(p)", c) for c in corners]
-    xs, ys = [p["x"] for p in pts], [p["y"] for p in pts]
-    return min(xs), min(ys), max(xs), max(ys)
-
-
-def _object_pixels(image: np.ndarray) -> np.ndarray:
-    return np.abs(image.astype(int) - BACKGROUND).max(axis=2) > 24
-
-
-@pytest.fixture(scope="module")
-def demo_server(tmp_path_factory):
+def demo_server(tmp_path_factory, browser):
+    """``scanner view DEMO --no-browser`` in its own process; its address, read from what it prints."""
     root = make_demo_folder(tmp_path_factory.mktemp("browser") / "demo")
-    with ViewerServer(target_for(root)) as server:
-        yield server
+    proc = subprocess.Popen([sys.executable, "-m", "scanner.cli", "view", str(root), "--no-browser"],
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT)
+    line = proc.stderr.readline()
+    m = re.search(r"(http://127\.0\.0\.1:\d+/)", line)
+    assert m, line + proc.stderr.read() if proc.poll() is not None else line
+    yield type("Server", (), {"url": m.group(1)})
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0 and "viewer stopped" in proc.stderr.read()
 
 
 def test_the_demo_mesh_is_drawn_where_it_should_be(browser, demo_server):
     page = Page(browser, demo_server.url)
     page.wait_for_mesh()
     page.js("() => window.scannerViewer.setView('default')")
-    image = page.screenshot()
-    canvas = page.rect("#view")
-    x0, y0, x1, y1 = _projected_box(page, (-BOX_M[0] / 2, -BOX_M[1] / 2, 0), (BOX_M[0] / 2, BOX_M[1] / 2, BOX_M[2]))
-    obj = _object_pixels(image)
-    inside = np.zeros_like(obj)
-    inside[int(y0) + 1:int(y1), int(x0) + 1:int(x1)] = True
-    in_canvas = np.zeros_like(obj)
-    in_canvas[int(canvas["y"]):int(canvas["y"] + canvas["h"]), int(canvas["x"]):int(canvas["x"] + canvas["w"])] = True
-    grown = cv2.dilate(inside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
-    for name in OVERLAYS:                   # HTML drawn over the canvas is not the mesh
-        r = page.rect(f"#{name}")
-        in_canvas[max(int(r["y"]) - 2, 0):int(r["y"] + r["h"]) + 2, max(int(r["x"]) - 2, 0):int(r["x"] + r["w"]) + 2] = False
-    # The box covers most of its projected bounds, and nothing is drawn far from them.
-    assert (x1 - x0) > 0.3 * canvas["w"] or (y1 - y0) > 0.5 * canvas["h"]
-    assert obj[inside & in_canvas].mean() > 0.6
-    assert obj[in_canvas & ~grown].mean() < 0.002
+    inside, outside = drawn_where_expected(page, (-BOX_M[0] / 2, -BOX_M[1] / 2, 0), (BOX_M[0] / 2, BOX_M[1] / 2, BOX_M[2]))
+    # The box covers most of its projected bounds, and nothing is drawn away from them.
+    assert inside > 0.6 and outside < 0.002
     assert page.outside == [] and page.errors == []
     assert page.js("() => document.querySelector('#scalebar .label').textContent").endswith(" mm")
     page.close()
@@ -230,4 +152,3 @@ def test_the_live_page_follows_a_run_without_reloading(browser, tmp_path):
         assert page.js("() => window.notReloaded") is True
         assert page.outside == [] and page.errors == []
         page.close()
-    time.sleep(0)

@@ -12,7 +12,7 @@ import pytest
 from calibration.errors import ScannerError
 from scanner.progress.events import artifact, note, subscribed, task
 from scanner.web import assets
-from scanner.web.content import describe, mesh_units, target_for
+from scanner.web.content import mesh_units, target_for
 from scanner.web.live import LiveFeed
 from scanner.web.server import ViewerServer
 from tests.scanner.web.helpers import TRUTH_OFFSET_M, box_mesh, make_demo_folder, write_glb, write_obj, write_stl_mm
@@ -203,7 +203,7 @@ def test_live_events_stream_the_progress_of_a_run(tmp_path):
         assert any(t["label"] == "capture (gray)" and t["info"].get("station") == 0
                    for e in events for t in e["tasks"])
         assert "reconstructing again with the true calibration" in last["notes"]
-        status, headers, png = _get(server, "/live/frame.png")
+        status, _headers, png = _get(server, "/live/frame.png")
         assert status == 200 and png[:4] == b"\x89PNG"
         assert len(_get(server, "/live/points.bin")[2]) == 500 * 12
         info = json.loads(_get(server, "/api/info")[2])
