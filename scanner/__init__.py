@@ -4,6 +4,7 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``pyproject.toml``):
 
 =================================  ==============================================================
+``progress``                       progress events the stages report and the terminal and the web page show
 ``decoding`` / ``io``              projected codes and their decoders / PNG, PLY and preview files
 ``geometry``                       triangulation, range scans, normals, the working volume
 ``registration`` / ``fusion``      ICP and pose graphs / TSDF fusion and mesh clean-up
@@ -11,6 +12,7 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``methods``                        scan methods as plug-ins: what to capture, how to process it
 ``sessions`` / ``rig_calibration`` scan sessions on disk / calibrating a whole rig
 ``demo``                           the simulated rig end to end, with a report against the truth
+``web``                            the local viewer (``scanner view``, ``--view``), three.js shipped inside
 ``commands``, ``cli``              the ``scanner`` command line
 =================================  ==============================================================
 

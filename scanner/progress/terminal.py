@@ -100,8 +100,10 @@ class TerminalProgress:
     def _bar(self, e: TaskEvent) -> None:
         bar = self._bars.get(e.id)
         if e.kind == "start" and bar is None:
+            # A task without a count shows how long it has run (a counter of nothing says nothing).
+            fmt = None if e.total is not None else "{desc}: {elapsed}{postfix}"
             self._bars[e.id] = tqdm(total=e.total, desc=e.label, unit=e.unit or "it", file=self.stream,
-                                    position=e.depth, leave=e.depth == 0, dynamic_ncols=True)
+                                    position=e.depth, leave=e.depth == 0, dynamic_ncols=True, bar_format=fmt)
             return
         if bar is None:
             return
@@ -127,7 +129,9 @@ class TerminalProgress:
         elif e.kind == "update":
             if now - self._last_line.get(e.id, now) >= self.line_interval_s:
                 self._last_line[e.id] = now
-                self._write(f"{indent}{e.label}: {_count(e.done, e.total, e.unit)} ({e.elapsed_s:.0f} s)")
+                detail = _postfix(e.info)
+                self._write(f"{indent}{e.label}: {_count(e.done, e.total, e.unit)}"
+                            f"{', ' + detail if detail else ''} ({e.elapsed_s:.0f} s)")
         else:
             self._last_line.pop(e.id, None)
             how = "failed after" if e.failed else "done in"

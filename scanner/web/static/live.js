@@ -2,15 +2,16 @@
 import * as THREE from 'three';
 
 function fmt(t) {
-  const count = t.total != null ? `${t.done}/${t.total}` : `${t.done}`;
+  const count = t.total != null ? `${t.done}/${t.total}` : `${t.elapsed_s.toFixed(0)} s`;
   const info = Object.entries(t.info || {}).map(([k, v]) => (k === 'step' ? v : `${k} ${typeof v === 'number' ? +v.toFixed(2) : v}`)).join(', ');
-  return `${t.label}: ${count} ${t.unit ? t.unit + 's' : ''}${info ? ` (${info})` : ''}`;
+  const unit = t.total != null && t.unit ? ` ${t.unit}s` : '';
+  return `${t.label}: ${count}${unit}${info ? ` (${info})` : ''}`;
 }
 
 export class LiveView {
   constructor(view, hooks) {
     this.view = view;
-    this.hooks = hooks;          // {meshWritten(path, info), finished(outcome)}
+    this.hooks = hooks;          // {meshWritten(path, info), finished(outcome), progressed(), firstSign()}
     this.versions = {};
     this.points = null;
     this.pointsBusy = false;
@@ -61,6 +62,9 @@ export class LiveView {
     this.el.station.dataset.station = station !== undefined ? String(station) : '';
     this.el.notes.replaceChildren(...s.notes.map((n) => { const li = document.createElement('li'); li.textContent = n; return li; }));
     const a = s.artifacts || {};
+    const progress = s.finished_tasks.length + s.tasks.map((t) => t.done).join(',');
+    if (progress !== this.lastProgress) { this.lastProgress = progress; this.hooks.progressed(); }
+    if (Object.keys(a).length) this.hooks.firstSign();
     if (this.changed(a, 'frame')) this.el.frame.src = `/live/frame.png?v=${a.frame.version}`;
     if (this.changed(a, 'decoded_map')) this.el.decoded.src = `/live/decoded_map.png?v=${a.decoded_map.version}`;
     if (this.changed(a, 'points')) this.loadPoints(a.points);

@@ -70,6 +70,8 @@ class Viewer {
       this.live = new LiveView(this.view, {
         meshWritten: (path, meta) => this.liveMesh(path, meta),
         finished: (outcome) => this.liveFinished(outcome),
+        progressed: () => this.refreshSoon(),
+        firstSign: () => { if (!this.current && $('status').textContent.startsWith('waiting')) this.status(''); },
       });
       this.live.start();
     }
@@ -116,13 +118,34 @@ class Viewer {
     if (figures.length) { showFigures($('figures'), figures); $('figures-panel').hidden = false; }
   }
 
+  // While a run goes on: describe the folder again (stations captured, scans made), at most every 2 s.
+  refreshSoon() {
+    if (this.refreshTimer) return;
+    this.refreshTimer = setTimeout(async () => {
+      this.refreshTimer = null;
+      try {
+        const info = await (await fetch('/api/info')).json();
+        this.info = { ...info, meshes: this.info.meshes.length >= info.meshes.length ? this.info.meshes : info.meshes };
+        await this.panels();
+        if (this.selected !== undefined && this.select) this.select(this.selected);
+      } catch (e) { /* the next progress event tries again */ }
+    }, 2000);
+  }
+
+  // A view chosen in the list or on the turntable: highlight it and look at the model from where its camera stood.
   selectStation(index) {
     if (this.select) this.select(index);
+    this.selected = index;
     if (this.cameras) {
       for (const c of this.cameras.children) c.material.color.set(c.userData.station === index ? 0xffb000 : 0x6aa9ff);
-      this.view.render();
     }
-    this.selected = index;
+    const st = this.session && this.session.stations.find((s) => s.index === index);
+    if (st && st.pose && this.current) {
+      const box = boxOf(this.current.group);
+      const eye = new THREE.Vector3(st.pose[0][3], st.pose[1][3], st.pose[2][3]);
+      this.fit(eye.sub(box.getCenter(new THREE.Vector3())));
+    }
+    this.view.render();
   }
 
   unitsOf(entry, group) {
