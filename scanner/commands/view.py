@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 import threading
 import webbrowser
@@ -35,7 +36,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                                    "the turntable; a demo's report and its error map against the ground truth. "
                                    "Works offline (three.js ships with scanner). Ctrl-C stops it.")
     p.add_argument("path", type=Path, help="mesh file, session folder or demo folder")
-    p.add_argument("--port", type=port_number, default=0, help="port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--port", type=port_number, default=0, metavar="N", help="port on 127.0.0.1 (default: a free one)")
     p.add_argument("--no-browser", action="store_true", help="only print the address; do not open a browser")
     return p
 
@@ -45,14 +46,23 @@ def add_view_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--view", action="store_true",
                    help="watch it in the browser while it runs (stage, station, latest decoded map, the growing "
                         "model); the page stays up afterwards until Ctrl-C")
-    p.add_argument("--view-port", type=port_number, default=0, help="port of --view on 127.0.0.1 (default: a free one)")
+    p.add_argument("--view-port", type=port_number, default=0, metavar="N",
+                   help="port of --view on 127.0.0.1 (default: a free one)")
     p.add_argument("--no-browser", action="store_true", help="with --view: only print the address")
 
 
 def _announce(url: str, what: str, *, browser: bool) -> None:
     print(f"{what}: {url}", file=sys.stderr, flush=True)
-    if browser:
-        webbrowser.open(url)
+    if not browser:
+        return
+    # Without a display, Python's webbrowser falls back to text browsers (lynx, w3m) that would take over
+    # this terminal: then only say where the page is.
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print("no display here: open the address above in a browser (on another machine, forward the port: "
+              "ssh -L PORT:127.0.0.1:PORT)", file=sys.stderr, flush=True)
+        return
+    if not webbrowser.open(url):
+        print("could not open a browser: open the address above in one", file=sys.stderr, flush=True)
 
 
 def _wait_for_ctrl_c() -> None:
