@@ -84,7 +84,7 @@ def main() -> int:
         tmp = Path(tmp)
         context = p.chromium.launch_persistent_context(str(tmp / "profile"), executable_path=chromium, headless=True,
                                                        args=FLAGS, viewport={"width": 1280, "height": 800})
-        for name, resolution in (("small", 100), ("large", 316)):
+        for name, resolution in (("small", 71), ("large", 224)):      # 4 r (r - 1) triangles
             folder = tmp / name
             folder.mkdir()
             triangles = _sphere(folder, resolution, 0.05)

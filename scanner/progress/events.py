@@ -186,16 +186,19 @@ class Task:
         """``n`` more units done; ``info`` updates the details."""
         self.done += n
         self.info.update(info)
-        _emit(self._event("update"))
+        if _sinks:                      # nobody watching: no event to build
+            _emit(self._event("update"))
 
     def update(self, **info: Any) -> None:
         """New details without progress (e.g. the station now being captured)."""
         self.info.update(info)
-        _emit(self._event("update"))
+        if _sinks:
+            _emit(self._event("update"))
 
     def set_total(self, total: int | None) -> None:
         self.total = total
-        _emit(self._event("update"))
+        if _sinks:
+            _emit(self._event("update"))
 
     def note(self, message: str) -> None:
         _emit(NoteEvent(message, self.id))

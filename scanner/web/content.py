@@ -144,7 +144,7 @@ def describe_session(root: Path, folder: Path) -> dict:
     base = calibration.get("camera_from_base")
     for st in stations:         # where the camera stood, in the object's (turntable) frame
         if st["pose"] is not None:
-            st["pose_source"] = "registered"
+            st["pose_source"] = "registration"
         elif base is not None and st["angle_deg"] is not None:
             st["pose"] = turntable_from_camera(np.asarray(base, float), float(st["angle_deg"])).tolist()
             st["pose_source"] = "turntable angle"
