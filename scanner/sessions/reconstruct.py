@@ -184,11 +184,12 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     out = mesh_path or work / "mesh.ply"
     write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
               comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
-    artifact("mesh", lambda: Path(out), enabled=progress, triangles=len(mesh.triangles))
+    calibration_name = "session" if calibration is session.calibration else calibration.source
+    artifact("mesh", lambda: Path(out), enabled=progress, triangles=len(mesh.triangles), calibration=calibration_name)
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
-    record["calibration"] = "session" if calibration is session.calibration else calibration.source
+    record["calibration"] = calibration_name
     write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
                           timings, per_view)

@@ -268,13 +268,15 @@ class Viewer {
   }
 
   liveMesh(path, meta) {
-    const entry = { path, label: `${path}${meta && meta.calibration && meta.calibration !== 'session' ? ' (true calibration)' : ''}`,
-      role: 'live', units: 'm' };
+    const other = meta && meta.calibration && meta.calibration !== 'session';
+    const entry = { path, label: `${path}${other ? ` (with the ${meta.calibration} calibration)` : ''}`, role: 'live', units: 'm' };
+    $('title').textContent = `${this.info.kind}: ${this.info.name}, latest mesh ${entry.label}`;
     this.show(entry);
   }
 
   async liveFinished(outcome) {
     this.info = { ...(await (await fetch('/api/info')).json()) };
+    $('title').textContent = `${this.info.kind}: ${this.info.name}`;
     this.fillMeshes();
     await this.panels();
     if (outcome === 'finished' && this.info.meshes.length) await this.show(this.info.meshes[0]);
