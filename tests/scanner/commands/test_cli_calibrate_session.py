@@ -70,12 +70,17 @@ ambient = 0.5          # the room's light: a laser rig has no projector to light
 
 
 @pytest.mark.slow
-def test_a_laser_rig_without_projector_is_calibrated_too(tmp_path):
+def test_a_laser_rig_without_projector_is_calibrated_too(tmp_path, capsys):
     """A Ciclop-like rig: camera and axis from board poses under room light, then the laser planes."""
     rig = tmp_path / "laser.toml"
     rig.write_text(LASER_RIG)
     out = tmp_path / "cal.json"
     assert main(["calibrate", "session", "--rig", str(rig), "--out", str(out), "--poses", "8", "--lasers"]) == 0
+    # Every step of the session showed its progress (8 hand-held poses, 7 on the turntable, 1 flat).
+    err = capsys.readouterr().err
+    for line in ("calibration session: board views: 16/16 views, done in", "calibration: estimating: 2/2 steps",
+                 "laser calibration: board views: 10/10 poses, done in", "laser calibration: stripes on the board"):
+        assert line in err, err
     cal = RigCalibration.load(out)
     truth = open_rig("sim", camera_width=480, seed=4, ambient=0.5).ground_truth.calibration()
     assert cal.projector is None and len(cal.laser_planes) == 2
