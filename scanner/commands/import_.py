@@ -45,11 +45,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from calibration.rig_calibration import RigCalibration
     from scanner.importers import import_capture
+    from scanner.progress.terminal import shown
 
     calibration = RigCalibration.load(args.calibration) if args.calibration is not None else None
-    result = import_capture(args.folder, args.out, format=args.format,
-                            options=name_values(args.option, option="--option"), calibration=calibration,
-                            progress=not args.no_progress)
+    with shown(not args.no_progress):
+        result = import_capture(args.folder, args.out, format=args.format,
+                                options=name_values(args.option, option="--option"), calibration=calibration,
+                                progress=not args.no_progress)
     session, q = result.session, result.session.calibration.quality
     cam = q.get("camera", {})
     print(f"imported {len(session.stations)} stations ({result.format}) into {session.path} "

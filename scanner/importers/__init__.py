@@ -28,6 +28,7 @@ from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.importers.base import check_out, resumable, write_session
 from scanner.methods.base import parse_options
+from scanner.progress.events import task
 from scanner.sessions.folder import Session
 
 log = logging.getLogger(__name__)
@@ -91,7 +92,8 @@ def import_capture(folder: str | Path, out: str | Path, *, format: str | None = 
         calibration = existing.calibration     # resuming: its calibration (the plan is checked below)
     calibrated = calibration is None
     if calibrated:
-        calibration = module.calibrate(source, opts)
+        with task("calibration", f"calibration from the images of {folder.name}", enabled=progress):
+            calibration = module.calibrate(source, opts)
     plan = module.with_sense(plan, module.sense_of(calibration, opts))
     plan.calibration = calibration
     if existing is not None:

@@ -41,6 +41,7 @@ from calibration.rig_calibration import RigCalibration
 from scanner import __version__
 from scanner.methods import get_method
 from scanner.methods.base import ScanPlan, Station
+from scanner.progress.events import iterate
 from scanner.sessions.folder import MANIFEST, FrameRecord, Manifest, Session, StationRecord
 
 log = logging.getLogger(__name__)
@@ -188,8 +189,6 @@ def _open_or_create(out: Path, plan: ImportPlan) -> Session:
 
 def write_session(plan: ImportPlan, out: Path, *, progress: bool = False) -> Session:
     """Write (or complete) the session ``out`` from ``plan``; returns it. The source is only read."""
-    from tqdm import tqdm
-
     out = Path(out)
     check_out(plan.source, out)
     session = _open_or_create(out, plan)
@@ -197,8 +196,8 @@ def write_session(plan: ImportPlan, out: Path, *, progress: bool = False) -> Ses
     done = set(session.completed_indices())
     files = []
     t0 = time.perf_counter()
-    for index, st in enumerate(tqdm(plan.stations, desc="import", unit="station", disable=not progress,
-                                    leave=False)):
+    for index, st in enumerate(iterate(plan.stations, "import", f"import ({plan.format})", unit="station",
+                                       enabled=progress)):
         if index in done:
             continue
         folder = session.station_dir(index)

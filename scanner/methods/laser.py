@@ -32,6 +32,7 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
+from scanner.progress.events import iterate
 from scanner.views.laser_sectors import (
     LaserScanOptions,
     accumulate_sectors,
@@ -122,6 +123,9 @@ class LaserLineMethod(ScanMethod):
             FrameSpec(f"laser{i}", lasers=tuple(k == i for k in range(n)), exposure_s=exposure) for i in range(n))
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
+    def scan_count(self, stations: int) -> int | None:
+        return min(self.options.sectors, stations)      # one per sector that holds a station
+
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
         n = self.options.lasers
@@ -137,7 +141,7 @@ class LaserLineMethod(ScanMethod):
         names = frame_names(n, off_frame=self.options.off_frame)
         first = 1 if self.options.off_frame else 0
         channel = self.options.channel
-        for st in reader.captured_stations():
+        for st in iterate(reader.captured_stations(), "laser_stripes", "laser stripes", unit="station"):
             frames = reader.load_frames(st.index, names)
             if frames.shape[1:3] != camera.shape:
                 raise ScannerError(f"station {st.index}: frames are {frames.shape[2]}x{frames.shape[1]} but the "
