@@ -32,7 +32,7 @@ def png_with_dpi(image, dpi: float) -> bytes:
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("board", help="write a printable checkerboard or ChArUco board at true scale",
-                       description="Write a board image whose PNG records its DPI, so printing it at 100%% "
+                       description="Write a board image whose PNG records its DPI, so printing it at 100% "
                                    "gives squares of the stated size. Measure a square after printing.")
     p.add_argument("spec", help="board spec, e.g. checkerboard:8x6:0.04 or charuco:25x18:0.0075:0.0056:DICT_5X5_1000")
     p.add_argument("--out", required=True, type=Path, help="PNG file to write")

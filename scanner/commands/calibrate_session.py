@@ -21,10 +21,18 @@ from scanner.commands.args import int_at_least
 
 NAME = "session"
 
+#: What ``--help`` says (plain text: argparse shows it as it is).
+DESCRIPTION = ("Drive the rig's devices: measure the projector's latency, then run a calibration session "
+               "(board poses under Gray-code patterns, a grey-level ramp, the board standing and lying on the "
+               "turntable; a rig without a projector, such as a Ciclop, gets its camera and turntable axis from "
+               "board poses under room light), prompting you to place the board (a simulated rig's own "
+               "operator places it), and optionally the laser planes. Every frame is on disk in --folder "
+               "first; running the command again resumes the session.")
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("session", help="capture and calibrate camera, projector, latency, turntable axis and lasers of a rig",
-                       description=__doc__.split("\n\n")[1].replace("\n", " "))
+                       description=DESCRIPTION)
     p.add_argument("--rig", required=True, type=Path, help="rig file (TOML) naming the devices")
     p.add_argument("--out", required=True, type=Path, help="rig calibration file to write (JSON)")
     p.add_argument("--folder", type=Path, default=None,
