@@ -51,7 +51,7 @@ from scanner.demo.report import (
     write_previews,
 )
 from scanner.io.ply import read_ply
-from scanner.methods import method_names
+from scanner.methods import ScanPlan, get_method, method_names
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
 
@@ -176,13 +176,19 @@ def run_demo(options: DemoOptions) -> dict:
         raise ScannerError(f"unknown method(s) {', '.join(unknown) or '(none given)'}; "
                            f"valid: {', '.join(method_names())}")
     out = Path(options.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_settings(out, options)
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
+    # Building the rig checks the object and every rig option, and the methods their options, before
+    # anything is written: a mistyped option must not leave a demo.json that then refuses the corrected command.
+    rig = _open_sim(options, options.methods[0])
+    projector_size = None if rig.projector is None else tuple(rig.projector.resolution)
+    for method in options.methods:
+        get_method(method, options.method_options).stations(ScanPlan.evenly(options.views_for(method)),
+                                                            projector_size=projector_size)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_settings(out, options)
 
     # 1. Calibration: what the scans use. The true calibration is kept for the report only.
-    rig = _open_sim(options, options.methods[0])
     with rig:
         true_calibration = rig.ground_truth.calibration()
         if options.true_calibration:

@@ -208,9 +208,19 @@ class TsdfVolume:
             Turntable frame, metres.
         triangles : (T, 3) int64
         """
+        empty = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         if self.block_count == 0:
-            return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-        mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+            return empty
+        active = self._vbg.hashmap().active_buf_indices().numpy().astype(np.int64)
+        weight = self._vbg.attribute("weight").numpy().reshape(-1, _BLOCK_RESOLUTION**3)[active]
+        if not (weight >= weight_threshold).any():
+            return empty    # Open3D 0.20 fails on a volume with nothing to mesh instead of returning nothing
+        try:
+            mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+        except RuntimeError as e:
+            if "has shape {0}" not in str(e):
+                raise
+            return empty    # weights, but no zero crossing: Open3D 0.20 fails the same way
         if "positions" not in mesh.vertex or mesh.vertex.positions.shape[0] == 0:
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         vertices = mesh.vertex.positions.numpy().astype(np.float64)

@@ -1,48 +1,32 @@
 """PLY mesh files: binary little-endian, metres, in the turntable frame.
 
-:func:`write_ply` writes the project's output format: float32 vertex positions
-and (optionally) normals, faces as ``list uchar int vertex_indices``, and
-``comment`` lines in the header stating the units and the frame, so a file
-found on its own still says what its numbers mean. The body is built with numpy
-structured arrays, one ``tobytes`` per element, and the file is written
-atomically. :func:`read_ply` reads those files directly and any other PLY
-through Open3D.
+:func:`write_ply` writes the project's output format: float32 vertex positions,
+(optionally) normals and 8-bit sRGB colours (``uchar red, green, blue``), faces
+as ``list uchar int vertex_indices``, and ``comment`` lines in the header
+stating the units and the frame, so a file found on its own still says what
+its numbers mean. The body is built with numpy structured arrays, one
+``tobytes`` per element, and the file is written atomically. :func:`read_ply`
+reads those files directly and any other PLY through Open3D.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from calibration.atomic_io import atomic_path
 from calibration.errors import ScannerError
+from scanner.io.mesh import Mesh, unit_in, unit_scale, units_comment
 
-UNITS_COMMENT = "units: metres"
+UNITS_COMMENT = units_comment("m")
 FRAME_COMMENT = ("frame: turntable (origin on the rotation axis at the platform surface, "
                  "+z up the axis)")
 
-
-@dataclass(eq=False)
-class PlyMesh:
-    """A mesh read from a PLY file.
-
-    Attributes
-    ----------
-    vertices : (V, 3) float64
-    triangles : (T, 3) int64
-    normals : (V, 3) float64 or None
-    comments : list of str
-        The header's comment lines, without the ``comment`` keyword.
-    """
-
-    vertices: np.ndarray
-    triangles: np.ndarray
-    normals: np.ndarray | None = None
-    comments: list[str] = field(default_factory=list)
+#: A mesh read from a PLY file (the one mesh type of :mod:`scanner.io.mesh`).
+PlyMesh = Mesh
 
 
 def _check_comment(text: str) -> str:
@@ -53,23 +37,29 @@ def _check_comment(text: str) -> str:
 
 def write_ply(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarray,
               normals: np.ndarray | None = None, *, comments: Sequence[str] = (),
-              frame_comment: str = FRAME_COMMENT) -> None:
+              frame_comment: str | None = FRAME_COMMENT, colours: np.ndarray | None = None,
+              unit: str = "m") -> None:
     """Write a triangle mesh as binary little-endian PLY, atomically.
 
     Parameters
     ----------
     path : path-like
     vertices : (V, 3) array
-        Positions in metres, stored as float32.
+        Positions in metres, stored as float32 (in ``unit``).
     triangles : (T, 3) int array
         Vertex indices, counter-clockwise seen from outside.
     normals : (V, 3) array, optional
         Unit vertex normals, stored as float32 ``nx, ny, nz``.
     comments : sequence of str
         Extra header comment lines (e.g. provenance), after the units and frame.
-    frame_comment : str
-        The frame line; the default names the turntable frame.
+    frame_comment : str or None
+        The frame line; the default names the turntable frame (None: no frame line).
+    colours : (V, 3) uint8, optional
+        sRGB vertex colours, stored as ``uchar red, green, blue``.
+    unit : {"m", "mm"}
+        The unit the positions are stored in (recorded in a comment).
     """
+    scale = unit_scale(unit)
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     t = np.asarray(triangles).reshape(-1, 3)
     if t.size and (t.min() < 0 or t.max() >= len(v)):
@@ -82,25 +72,41 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, triangles: np.ndarr
         if len(n) != len(v):
             raise ValueError(f"{len(n)} normals for {len(v)} vertices")
         fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
+    if colours is not None:
+        c = np.asarray(colours).reshape(-1, 3)
+        if len(c) != len(v) or c.dtype != np.uint8:
+            raise ValueError(f"colours must be ({len(v)}, 3) uint8, got {c.shape} {c.dtype}")
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
     vert = np.empty(len(v), dtype=fields)
-    vert["x"], vert["y"], vert["z"] = v.T
+    vert["x"], vert["y"], vert["z"] = (v / scale).T
     if normals is not None:
         vert["nx"], vert["ny"], vert["nz"] = n.T
+    if colours is not None:
+        vert["red"], vert["green"], vert["blue"] = c.T
     face = np.empty(len(t), dtype=[("count", "u1"), ("index", "<i4", (3,))])
     face["count"] = 3
     face["index"] = t
 
-    lines = ["ply", "format binary_little_endian 1.0", f"comment {_check_comment(UNITS_COMMENT)}",
-             f"comment {_check_comment(frame_comment)}"]
+    lines = ["ply", "format binary_little_endian 1.0", f"comment {_check_comment(units_comment(unit))}"]
+    if frame_comment is not None:
+        lines.append(f"comment {_check_comment(frame_comment)}")
     lines += [f"comment {_check_comment(c)}" for c in comments]
     lines.append(f"element vertex {len(v)}")
-    lines += [f"property float {name}" for name, _ in fields]
+    lines += [f"property {'uchar' if dt == 'u1' else 'float'} {name}" for name, dt in fields]
     lines += [f"element face {len(t)}", "property list uchar int vertex_indices", "end_header"]
     header = ("\n".join(lines) + "\n").encode("ascii")
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         f.write(header)
         f.write(vert.tobytes())
         f.write(face.tobytes())
+
+
+def write_ply_mesh(path: str | os.PathLike, mesh: Mesh, *, unit: str = "m") -> None:
+    """:func:`write_ply` of a :class:`~scanner.io.mesh.Mesh`, keeping its comments (and frame line)."""
+    comments = [c for c in mesh.comments if unit_in([c]) is None]
+    frame = None if any(c.startswith("frame:") for c in comments) else FRAME_COMMENT
+    write_ply(path, mesh.vertices, mesh.triangles, mesh.normals, comments=comments, frame_comment=frame,
+              colours=mesh.colours, unit=unit)
 
 
 _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
@@ -164,25 +170,39 @@ def _read_fast(path: Path) -> PlyMesh | None:
     names = vert.dtype.names
     n = (np.stack([vert["nx"], vert["ny"], vert["nz"]], axis=1).astype(np.float64)
          if {"nx", "ny", "nz"} <= set(names) else None)
+    c = None
+    if {"red", "green", "blue"} <= set(names):
+        c = np.stack([vert["red"], vert["green"], vert["blue"]], axis=1)
+        if c.dtype != np.uint8:
+            return None     # 16-bit or float colours: let Open3D convert them
     face = arrays.get("face")
     t = face["index"].astype(np.int64) if face is not None else np.zeros((0, 3), dtype=np.int64)
-    return PlyMesh(v, t, n, comments)
+    return Mesh(v, t, n, comments, colours=c)
 
 
-def read_ply(path: str | os.PathLike) -> PlyMesh:
-    """Read a triangle mesh from a PLY file.
+def read_ply(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
+    """Read a triangle mesh from a PLY file, in metres.
 
     Files in the layout :func:`write_ply` produces (binary little-endian,
     triangle faces) are parsed directly; any other PLY (ASCII, big-endian,
-    polygons) is read with Open3D, which triangulates it.
+    polygons) is read with Open3D, which triangulates it. A ``units:`` comment
+    (metres or millimetres) is honoured; without one, ``default_unit`` is assumed.
     """
     path = Path(path)
     try:
         mesh = _read_fast(path)
     except (OSError, ValueError, KeyError, IndexError, UnicodeDecodeError) as e:
         raise ScannerError(f"cannot read PLY {path}: {e}; check the file") from None
-    if mesh is not None:
-        return mesh
+    if mesh is None:
+        mesh = _read_open3d(path)
+    unit = unit_in(mesh.comments)
+    mesh.unit, mesh.unit_recorded = (unit, True) if unit else (default_unit, False)
+    if mesh.unit != "m":
+        mesh.vertices = mesh.vertices * unit_scale(mesh.unit)
+    return mesh
+
+
+def _read_open3d(path: Path) -> Mesh:
     import open3d as o3d
 
     with open(path, "rb") as f:
@@ -192,4 +212,7 @@ def read_ply(path: str | os.PathLike) -> PlyMesh:
     if len(v) == 0:
         raise ScannerError(f"cannot read PLY {path}: no vertices found; check the file")
     n = np.asarray(legacy.vertex_normals, dtype=np.float64) if legacy.has_vertex_normals() else None
-    return PlyMesh(v, np.asarray(legacy.triangles, dtype=np.int64), n, comments)
+    c = None
+    if legacy.has_vertex_colors():
+        c = np.clip(np.rint(np.asarray(legacy.vertex_colors) * 255.0), 0, 255).astype(np.uint8)
+    return Mesh(v, np.asarray(legacy.triangles, dtype=np.int64), n, comments, colours=c)

@@ -40,6 +40,21 @@ from scanner.views.laser_sectors import (
 
 log = logging.getLogger(__name__)
 
+#: Fewest stations a sector may gather. Below this the stripes of a sector are too far apart to be
+#: interpolated into a surface (the simulated vase at 480 px: 24 stops for 16 sectors mesh 35% of it,
+#: 48 stops 69%, 90 stops 85%; 8 stops meshed nothing), so such a scan is refused before it is captured.
+MIN_STATIONS_PER_SECTOR = 3
+
+
+def check_station_count(stations: int, sectors: int) -> None:
+    """Refuse a laser sweep with too few stations for its sectors, saying what to use instead."""
+    need = MIN_STATIONS_PER_SECTOR * sectors
+    if stations < need:
+        raise ScannerError(f"a laser sweep of {stations} turntable stops is too sparse: each stop gives one "
+                           f"stripe per laser, and {sectors} sectors need at least {need} stops "
+                           f"({MIN_STATIONS_PER_SECTOR} per sector); scan with --views 180 (the demo's default for the "
+                           f"laser; 'views' in a rig file's [scan]) or at least {need}")
+
 
 @dataclass(frozen=True)
 class LaserOptions:
@@ -95,6 +110,7 @@ class LaserLineMethod(ScanMethod):
         return DeviceNeeds(lasers=self.options.lasers)
 
     def stations(self, plan: ScanPlan, *, projector_size: tuple[int, int] | None) -> list[Station]:
+        check_station_count(len(plan.angles_deg), self.options.sectors)
         n = self.options.lasers
         exposure = plan.exposures_s[0] if plan.exposures_s else None
         frames = (FrameSpec("off", exposure_s=exposure),) + tuple(
@@ -130,6 +146,7 @@ class LaserLineMethod(ScanMethod):
             counts.append([s.count for s in stripes])
         if not stations:
             raise ScannerError("the session has no captured stations; capture (or resume) the scan first")
+        check_station_count(len(stations), options.sectors)
         log.info("laser stripes: median %s rows per laser and station", np.median(np.array(counts), axis=0))
         per_sector = {"stripes": t_stripe / max(options.sectors, 1), "triangulate": t_tri / max(options.sectors, 1)}
         sectors = accumulate_sectors(camera, stations, base, options=options)

@@ -136,6 +136,14 @@ class Manifest:
                    float(d["working_height_m"]), d.get("turntable_repeatability_deg"))
 
 
+def sessions_inside(folder: Path) -> list[Path]:
+    """The session folders directly inside ``folder`` (a demo folder has one per method), sorted."""
+    try:
+        return sorted(p for p in Path(folder).iterdir() if (p / MANIFEST).is_file())
+    except OSError:
+        return []
+
+
 def file_sha256(path: Path) -> str | None:
     try:
         return hashlib.sha256(path.read_bytes()).hexdigest()
@@ -150,6 +158,11 @@ class Session:
         self.path = Path(path)
         manifest = self.path / MANIFEST
         if not manifest.is_file():
+            inside = sessions_inside(self.path)
+            if inside:      # e.g. a demo folder, which holds one session per method
+                raise ScannerError(f"{self.path} is not a scan session but holds {len(inside)}: "
+                                   f"{', '.join(str(p) for p in inside)}; give one of them, e.g. "
+                                   f"'scanner reconstruct {inside[0]}'")
             raise ScannerError(f"{self.path} is not a scan session (no {MANIFEST}); start one with "
                                f"'scanner scan --rig RIG.toml --out {self.path}'")
         try:

@@ -100,3 +100,9 @@ def test_out_is_a_file(tmp_path):
 def test_missing_required_out():
     r = run_cli("demo")
     assert_one_line_error(r, "--out")
+
+
+def test_laser_demo_with_too_few_views_is_a_clear_error_before_anything_runs(out):
+    r = run_cli("demo", "--out", str(out), "--method", "laser", "--views", "8", "--camera-width", "160")
+    assert_one_line_error(r, "too sparse", "--views 180")
+    assert not out.exists()

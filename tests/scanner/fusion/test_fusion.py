@@ -129,3 +129,13 @@ def test_empty_scan_and_empty_volume():
     assert vertices.shape == (0, 3) and triangles.shape == (0, 3)
     with pytest.raises(ValueError):
         TsdfVolume(voxel_m=0.0)
+
+
+def test_a_volume_with_nothing_to_mesh_gives_an_empty_mesh():
+    """Open3D 0.20 raises 'SetVertexColors ... Tensor has shape {0}' here (the laser demo with 8 views did)."""
+    camera = _camera()
+    volume = TsdfVolume(voxel_m=0.002)
+    assert volume.integrate(_plane_scan(camera, _rays(camera), 0.3, 0.05)) > 0
+    vertices, triangles = volume.extract_mesh(weight_threshold=0.5)  # every voxel below the threshold
+    assert vertices.shape == (0, 3) and triangles.shape == (0, 3)
+    assert len(volume.extract_mesh(weight_threshold=0.01)[1]) > 0

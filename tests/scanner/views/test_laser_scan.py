@@ -9,6 +9,7 @@ import pytest
 
 from calibration import frames
 from calibration.camera_model import CameraModel
+from calibration.errors import ScannerError
 from calibration.rig_calibration import LaserPlane
 from scanner.geometry.laser_triangulation import intersect_rays, triangulate_pixels
 from scanner.methods import get_method
@@ -65,10 +66,17 @@ def test_sector_scan_of_a_plane_is_exact_and_organised():
 def test_sectors_and_method_stations():
     assert [sector_of(a, 16) for a in (0.0, 22.4, 22.6, 359.9, -0.1)] == [0, 0, 1, 15, 15]
     method = get_method("laser", {"lasers": "2"})
-    stations = method.stations(ScanPlan.evenly(4), projector_size=None)
+    stations = method.stations(ScanPlan.evenly(48), projector_size=None)
     assert [f.name for f in stations[0].frames] == ["off", "laser0", "laser1"]
     assert [f.lasers for f in stations[0].frames] == [(), (True, False), (False, True)]
     assert method.needs().lasers == 2 and not method.needs().projector
+
+
+def test_a_sweep_too_sparse_for_its_sectors_is_refused_before_capture():
+    """'scanner demo --method laser --views 8' used to end in an Open3D traceback in fusion."""
+    with pytest.raises(ScannerError, match="8 turntable stops is too sparse.*at least 48"):
+        get_method("laser").stations(ScanPlan.evenly(8), projector_size=None)
+    assert len(get_method("laser", {"sectors": "4"}).stations(ScanPlan.evenly(12), projector_size=None)) == 12
 
 
 @pytest.mark.slow
