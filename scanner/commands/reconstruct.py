@@ -29,15 +29,19 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--workdir", type=Path, default=None,
                    help="write scans/, poses.json and mesh.ply here instead of into the session "
                         "(keeps a reprocessing apart from the session's own)")
-    p.add_argument("--out", type=Path, default=None, help="mesh file (default WORKDIR/mesh.ply)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="mesh file, .ply, .stl, .obj or .glb by its extension (default WORKDIR/mesh.ply)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    from scanner.io.mesh import mesh_format
     from scanner.sessions.folder import Session
     from scanner.sessions.reconstruct import default_options, reconstruct_session
 
+    if args.out is not None:
+        mesh_format(args.out)       # an unknown extension fails now, not after the reconstruction
     session = Session(args.session)
     calibration = None
     if args.calibration is not None:

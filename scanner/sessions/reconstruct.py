@@ -32,7 +32,7 @@ from calibration.rig_calibration import RigCalibration
 from scanner import __version__
 from scanner.geometry.range_scan import RangeScan
 from scanner.geometry.working_volume import WorkingVolume
-from scanner.io.ply import write_ply
+from scanner.io.mesh import Mesh, write_mesh
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
 from scanner.registration.multiview import RegistrationOptions
 from scanner.sessions.folder import Session
@@ -155,8 +155,8 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     mesh = fuse(scans, options, progress=progress, timings=per_view)
     timings["fusion_meshing"] = time.perf_counter() - t
     out = mesh_path or work / "mesh.ply"
-    write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
-              comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    write_mesh(out, Mesh(mesh.vertices, mesh.triangles, mesh.normals,
+                         ["scanner " + __version__, f"session {session.path.name}, method {method_name}"]))
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
