@@ -30,6 +30,9 @@ class GroundTruth(Protocol):
     def turntable_angle_deg(self) -> float:
         """The platform's true current angle."""
 
+    def surface_albedo(self, points: np.ndarray) -> np.ndarray:
+        """The object's true linear RGB albedo (N, 3) at points (N, 3) of its surface (turntable frame)."""
+
 
 @dataclass(eq=False)
 class Rig:

@@ -82,6 +82,10 @@ class SimGroundTruth:
         """The placed object: vertices (N, 3) float64 in the turntable frame, triangles (M, 3) int32."""
         return self._world.object_vertices.copy(), self._world.object_triangles.copy()
 
+    def surface_albedo(self, points: np.ndarray) -> np.ndarray:
+        """The object's true linear RGB albedo (N, 3) at turntable-frame ``points`` (N, 3) on its surface."""
+        return self._world.materials[self._world.object_id].albedo_rgb(np.asarray(points, dtype=float))
+
     def calibration(self) -> RigCalibration:
         """The true rig geometry, at the rendered camera resolution and the current homing."""
         cal = self._world.config.true_calibration()

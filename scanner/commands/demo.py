@@ -48,6 +48,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="change an option of the scan method, e.g. unwrapping=temporal (repeatable)")
     demo.add_argument("--no-registration", action="store_true",
                       help="trust the turntable's reported angles (skip ICP refinement)")
+    demo.add_argument("--quick", action="store_true",
+                      help="a first look in under a minute: a 320-pixel camera, 8 stops (48 for the laser), a "
+                           "shorter calibration session, no second reconstruction with the true calibration; "
+                           "--camera-width and --views still apply")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -74,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
                                   voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
                                   rig_options=name_values(args.rig_option, option="--rig-option"),
                                   method_options=name_values(args.method_option, option="--method-option"),
-                                  register=False if args.no_registration else None, true_calibration=args.true_calibration))
+                                  register=False if args.no_registration else None, true_calibration=args.true_calibration,
+                                  quick=args.quick))
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']}; method {report['method']})")
@@ -83,6 +88,11 @@ def run(args: argparse.Namespace) -> int:
               f"({acc['relative_to_diagonal']['accuracy_median'] * 100:.4f}% of the diagonal), "
               f"completeness {acc['completeness'] * 100:.1f}% within {acc['threshold_m'] * 1000:.2f} mm, "
               f"F-score {acc['f_score']:.3f}")
+    colour = report.get("colour")
+    if colour:
+        print(f"colour vs the true albedo: median delta E*ab {colour['delta_e_median']:.1f} after one exposure "
+              f"gain ({colour['exposure_gain']:.2f}), {colour['delta_e_median_as_stored']:.1f} as stored "
+              f"(CIELAB, {colour['vertices']} vertices)")
     true = report.get("accuracy_true_calibration")
     if true and true.get("accuracy_median_m"):
         print(f"with the true calibration instead of the estimated one: median "

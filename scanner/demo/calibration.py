@@ -23,14 +23,14 @@ from scanner.rig_calibration.laser_session import (
     capture_laser_calibration,
     with_laser_planes,
 )
-from scanner.rig_calibration.session import run_calibration_session
+from scanner.rig_calibration.session import CalibrationSessionOptions, run_calibration_session
 
 #: Narrowest camera the calibration session is run at (board corners need ~20 px squares).
 MIN_CALIBRATION_WIDTH = 480
 
 
-def _calibrate(folder: Path, rig: Rig, lasers: bool) -> RigCalibration:
-    calibration = run_calibration_session(folder, rig)
+def _calibrate(folder: Path, rig: Rig, lasers: bool, options: CalibrationSessionOptions | None) -> RigCalibration:
+    calibration = run_calibration_session(folder, rig, options=options or CalibrationSessionOptions())
     if lasers:
         laser_folder = folder / "laser"
         if not (laser_folder / "laser_calibration.json").exists():
@@ -39,18 +39,19 @@ def _calibrate(folder: Path, rig: Rig, lasers: bool) -> RigCalibration:
     return calibration
 
 
-def calibrate_sim_rig(folder: Path, rig: Rig, *, lasers: bool,
-                      reopen: Callable[[int], Rig]) -> RigCalibration:
+def calibrate_sim_rig(folder: Path, rig: Rig, *, lasers: bool, reopen: Callable[[int], Rig],
+                      options: CalibrationSessionOptions | None = None) -> RigCalibration:
     """The rig's calibration estimated from a calibration session in ``folder`` (``rig`` open).
 
-    ``reopen(width)`` gives the same simulated rig with a camera ``width`` pixels wide.
+    ``reopen(width)`` gives the same simulated rig with a camera ``width`` pixels wide; ``options``
+    (default: :class:`CalibrationSessionOptions` ()) what the session captures.
     """
     width = rig.camera.resolution[0]
     if width >= MIN_CALIBRATION_WIDTH:
-        return _calibrate(Path(folder), rig, lasers)
+        return _calibrate(Path(folder), rig, lasers, options)
     cal_rig = reopen(MIN_CALIBRATION_WIDTH)
     with cal_rig:
-        calibration = _calibrate(Path(folder), cal_rig, lasers)
+        calibration = _calibrate(Path(folder), cal_rig, lasers, options)
     calibration.camera = calibration.camera.scaled(width / calibration.camera.width)
     if calibration.camera.shape != rig.camera.resolution[::-1]:
         raise ScannerError(f"a {width}-pixel camera is not a scaled {MIN_CALIBRATION_WIDTH}-pixel one; "

@@ -97,6 +97,9 @@ def write_previews(folder: Path, result) -> None:
         previews.write_image(folder / "depth.png", previews.colour_map(scan.depth, scan.valid))
         previews.write_image(folder / "valid.png", previews.mask_image(scan.valid))
     previews.write_image(folder / "mesh.png", previews.render_mesh(result.vertices, result.triangles))
+    if getattr(result, "colours", None) is not None:
+        previews.write_image(folder / "mesh_colour.png", previews.render_mesh(
+            result.vertices, result.triangles, colours=result.colours))
 
 
 def json_default(o):

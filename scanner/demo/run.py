@@ -42,6 +42,7 @@ from calibration.rig_calibration import RigCalibration
 from drivers.registry import open_rig
 from scanner import __version__
 from scanner.demo.calibration import calibrate_sim_rig
+from scanner.demo.colour_evaluation import evaluate_colour
 from scanner.demo.evaluation import evaluate_mesh
 from scanner.demo.report import (
     calibration_report,
@@ -52,6 +53,7 @@ from scanner.demo.report import (
 )
 from scanner.io.ply import read_ply
 from scanner.methods import ScanPlan, get_method, method_names
+from scanner.rig_calibration.session import CalibrationSessionOptions
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
 
@@ -60,6 +62,12 @@ log = logging.getLogger(__name__)
 #: Turntable stops per method when ``views`` is not given (a laser sweep needs many).
 DEFAULT_VIEWS = {"laser": 180}
 STRUCTURED_LIGHT_VIEWS = 16
+#: ``quick``: a first look in well under a minute; stops per method, camera width, calibration plan.
+QUICK_VIEWS = {"laser": 48}
+QUICK_STRUCTURED_LIGHT_VIEWS = 8
+QUICK_CAMERA_WIDTH = 320
+QUICK_CALIBRATION = CalibrationSessionOptions(hand_poses=8, turntable_angles_deg=(-40.0, 0.0, 40.0))
+QUICK_EVALUATION_SAMPLES = 50_000
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,10 @@ class DemoOptions:
         stations, and the turntable's small per-move errors average out within a sector).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
+    quick : bool
+        A first look: a smaller camera (:data:`QUICK_CAMERA_WIDTH`) and fewer stops unless given,
+        a shorter calibration session (8 board poses, 3 on the turntable), no second reconstruction
+        with the true calibration, and fewer samples for the accuracy figures.
     """
 
     out_dir: Path
@@ -108,9 +120,21 @@ class DemoOptions:
     method_options: dict = field(default_factory=dict)
     register: bool | None = None
     true_calibration: bool = False
+    quick: bool = False
 
     def views_for(self, method: str) -> int:
-        return self.views if self.views is not None else DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
+        if self.views is not None:
+            return self.views
+        if self.quick:
+            return QUICK_VIEWS.get(method, QUICK_STRUCTURED_LIGHT_VIEWS)
+        return DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
+
+    @property
+    def camera_width_or_quick(self) -> int | None:
+        """The camera width to simulate (None: the rig's own)."""
+        if self.camera_width is None and self.quick:
+            return QUICK_CAMERA_WIDTH
+        return self.camera_width
 
 
 def _toml(value) -> str:
@@ -139,8 +163,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
         lines.append("[scan.options]")
         lines += [f"{k} = {_toml(v)}" for k, v in options.method_options.items()]
     lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}"]
-    if options.camera_width is not None:
-        lines.append(f"camera_width = {int(options.camera_width)}")
+    if options.camera_width_or_quick is not None:
+        lines.append(f"camera_width = {int(options.camera_width_or_quick)}")
     if options.object_path is not None:
         lines.append(f"object = {_toml(Path(options.object_path).resolve())}")
     rig_options = _method_rig_options(options, method)
@@ -152,7 +176,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
 
 def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None):
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.camera_width, **_method_rig_options(options, method))
+                    camera_width=camera_width or options.camera_width_or_quick,
+                    **_method_rig_options(options, method))
 
 
 def _check_settings(out: Path, options: DemoOptions) -> None:
@@ -196,7 +221,8 @@ def run_demo(options: DemoOptions) -> dict:
         else:
             t = time.perf_counter()
             calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,
-                                            reopen=lambda width: _open_sim(options, options.methods[0], width))
+                                            reopen=lambda width: _open_sim(options, options.methods[0], width),
+                                            options=QUICK_CALIBRATION if options.quick else None)
             timings["calibration"] = time.perf_counter() - t
     calibration.save(out / "calibration.json")
 
@@ -222,13 +248,14 @@ def run_demo(options: DemoOptions) -> dict:
         "registration": main["registration"],
         "mesh": main["mesh"],
         "accuracy": main["accuracy"],
+        "colour": main["colour"],
         "methods": {m: r for m, r in reports.items()},
         "comparison": [method_row(m, r) for m, r in reports.items()],
     }
     if not options.true_calibration:
-        report["accuracy_true_calibration"] = main["accuracy_true_calibration"]
-        report["calibration"] = calibration_report(calibration, true_calibration, main["accuracy"],
-                                                   main["accuracy_true_calibration"])
+        twin = main.get("accuracy_true_calibration", {})   # not reconstructed by a quick demo
+        report["accuracy_true_calibration"] = twin or None
+        report["calibration"] = calibration_report(calibration, true_calibration, main["accuracy"], twin)
     write_text_atomic(out / "report.json", json.dumps(report, indent=2, default=json_default))
     return report
 
@@ -256,8 +283,13 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     timings.update({f"reconstruct_{k}": v for k, v in result.timings_s.items()})
     truth = read_ply(folder / "ground_truth" / "object_placed.ply")
     t = time.perf_counter()
-    accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles)
+    samples = {"samples": QUICK_EVALUATION_SAMPLES} if options.quick else {}
+    accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles, **samples)
     timings["evaluation"] = time.perf_counter() - t
+    colour = None
+    if result.colours is not None:
+        colour = evaluate_colour(result.vertices, result.colours, truth.vertices, truth.triangles,
+                                 rig.ground_truth.surface_albedo, max_distance_m=accuracy.threshold_m)
     write_previews(folder / "previews", result)
     report = {
         "method": method, "method_options": session.manifest.method_options,
@@ -270,8 +302,9 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
         "points": {"per_scan": [s.count for s in result.scans], "total": int(sum(s.count for s in result.scans))},
         "registration": registration_report(session, result, calibration, true_calibration),
         "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(),
+        "colour": None if colour is None else colour.to_dict(),
     }
-    if calibration is not true_calibration:
+    if calibration is not true_calibration and not options.quick:
         # Ground truth, for the report only: the same frames reconstructed with the true calibration.
         t = time.perf_counter()
         twin = reconstruct_session(session, options=recon, progress=options.progress,

@@ -82,6 +82,8 @@ class CleanMesh:
         Number of small pieces dropped.
     filled_triangles : int
         Triangles added by hole filling.
+    colours : (V, 3) uint8 or None
+        sRGB vertex colours, if the mesh was coloured (:func:`scanner.merge.register_and_fuse.fuse`).
     """
 
     vertices: np.ndarray
@@ -90,6 +92,7 @@ class CleanMesh:
     stats: MeshStats
     removed_components: int
     filled_triangles: int
+    colours: np.ndarray | None = None
 
 
 def _as_arrays(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,12 @@ Signed distances are projective: ``sdf = depth(pixel) - z(voxel)`` along the
 optical axis (positive in front of the surface, i.e. in free space), with the
 depth of the nearest pixel. They are stored divided by the truncation distance,
 in [-1, 1], as Open3D's extraction expects.
+
+Colour (``colour=True``) is a channel of its own: each voxel within the
+truncation band of a pixel that has a colour (``RangeScan.colour``) keeps the
+running average of those colours with the same per-pixel weight as the
+distance, and its own weight (pixels may have a distance and no colour).
+:meth:`TsdfVolume.colour_at` interpolates it trilinearly at the mesh's vertices.
 """
 
 from __future__ import annotations
@@ -68,6 +74,8 @@ class TsdfVolume:
     block_count : int
         Initial number of 8x8x8-voxel blocks to reserve; the hash map grows as
         needed, at the cost of a rehash.
+    colour : bool
+        Also fuse the scans' colours (twice the memory of distances alone).
 
     Notes
     -----
@@ -76,7 +84,7 @@ class TsdfVolume:
     """
 
     def __init__(self, *, voxel_m: float, truncation_m: float | None = None, max_weight: float = 100.0,
-                 block_count: int = 20_000) -> None:
+                 block_count: int = 20_000, colour: bool = False) -> None:
         if voxel_m <= 0:
             raise ValueError(f"voxel_m must be positive, got {voxel_m}")
         self.voxel_m = float(voxel_m)
@@ -86,11 +94,16 @@ class TsdfVolume:
         self.max_weight = float(max_weight)
         self._block_m = self.voxel_m * _BLOCK_RESOLUTION
         self._device = o3d.core.Device("CPU:0")
+        self.colour = bool(colour)
+        names, channels = ("tsdf", "weight"), (1, 1)
+        if self.colour:     # not "color": Open3D would interpolate that one itself, blind to its weights
+            names, channels = names + ("rgb", "rgb_weight"), channels + (3, 1)
         self._vbg = o3d.t.geometry.VoxelBlockGrid(
-            attr_names=("tsdf", "weight"), attr_dtypes=(o3d.core.float32, o3d.core.float32),
-            attr_channels=((1), (1)), voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
+            attr_names=names, attr_dtypes=(o3d.core.float32,) * len(names),
+            attr_channels=channels, voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
             block_count=int(block_count), device=self._device)
         self.views_integrated = 0
+        self._pending_colour = None
 
     @property
     def block_count(self) -> int:
@@ -142,6 +155,7 @@ class TsdfVolume:
             Number of voxels updated.
         """
         usable = scan.valid & (scan.confidence > 0)
+        self._pending_colour = None
         if not usable.any():
             return 0
         world = _transform(scan.turntable_from_camera, scan.points[usable])
@@ -176,6 +190,9 @@ class TsdfVolume:
         idx = voxel_idx[update]
         d = (np.minimum(sdf[update], self.truncation_m) / self.truncation_m).astype(np.float32)
         c = conf[update].astype(np.float32)
+        if self.colour and scan.colour is not None:
+            band = update & (sdf <= self.truncation_m)
+            self._pending_colour = (voxel_idx[band], scan.colour.reshape(-1, 3)[flat[band]], conf[band])
 
         # Weighted running average (Curless & Levoy eq. 3-4), weight capped.
         # The attribute arrays are fetched after activation: a rehash reallocates them.
@@ -190,8 +207,62 @@ class TsdfVolume:
         w_new = w_old + c
         tsdf[idx] = (tsdf[idx] * w_old + d * c) / w_new
         weight[idx] = np.minimum(w_new, self.max_weight)
+        if self.colour:
+            self._blend_colour(fresh)
         self.views_integrated += 1
         return int(idx.size)
+
+    def _blend_colour(self, fresh: np.ndarray) -> None:
+        """Weighted running average of the colours :meth:`integrate` set aside (weight capped as the distance's)."""
+        rgb = self._vbg.attribute("rgb").numpy().reshape(-1, 3)
+        rgb_weight = self._vbg.attribute("rgb_weight").numpy().reshape(-1)
+        if fresh.size:
+            fresh_voxels = (fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()
+            rgb[fresh_voxels] = 0.0
+            rgb_weight[fresh_voxels] = 0.0
+        pending, self._pending_colour = self._pending_colour, None
+        if pending is None:
+            return
+        idx, colour, conf = pending
+        known = np.isfinite(colour).all(axis=1)
+        idx, colour, c = idx[known], colour[known], conf[known].astype(np.float32)
+        w_old = rgb_weight[idx]
+        w_new = w_old + c
+        rgb[idx] = (rgb[idx] * w_old[:, None] + colour * c[:, None]) / w_new[:, None]
+        rgb_weight[idx] = np.minimum(w_new, self.max_weight)
+
+    def colour_at(self, points: np.ndarray) -> np.ndarray:
+        """Fused colour at turntable-frame ``points`` (N, 3), trilinear over the voxels that have one.
+
+        Returns (N, 3) float64, NaN where no neighbouring voxel has a colour (or without ``colour=True``).
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) / self.voxel_m
+        out = np.full((len(p), 3), np.nan)
+        if not self.colour or len(p) == 0 or self.block_count == 0:
+            return out
+        rgb = self._vbg.attribute("rgb").numpy().reshape(-1, 3)
+        rgb_weight = self._vbg.attribute("rgb_weight").numpy().reshape(-1)
+        base = np.floor(p).astype(np.int64)
+        frac = p - base
+        total = np.zeros((len(p), 3))
+        weights = np.zeros(len(p))
+        hashmap = self._vbg.hashmap()
+        for corner in np.ndindex(2, 2, 2):
+            voxel = base + corner
+            block = np.floor_divide(voxel, _BLOCK_RESOLUTION)
+            local = voxel - block * _BLOCK_RESOLUTION
+            buf, found = hashmap.find(o3d.core.Tensor(block.astype(np.int32), device=self._device))
+            found = found.numpy().astype(bool)
+            flat = (buf.numpy().astype(np.int64) * _BLOCK_RESOLUTION**3 + local[:, 0]
+                    + _BLOCK_RESOLUTION * local[:, 1] + _BLOCK_RESOLUTION**2 * local[:, 2])
+            flat = np.where(found, flat, 0)
+            tri = np.prod(np.where(np.array(corner) == 1, frac, 1.0 - frac), axis=1)
+            w = np.where(found & (rgb_weight[flat] > 0), tri, 0.0)
+            total += w[:, None] * rgb[flat]
+            weights += w
+        have = weights > 1e-6
+        out[have] = total[have] / weights[have, None]
+        return out
 
     def extract_mesh(self, *, weight_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
         """Marching-cubes mesh of the zero level set.

@@ -11,6 +11,7 @@ import open3d as o3d
 from calibration import frames
 from calibration.camera_model import CameraModel
 from scanner.io.images import write_png
+from scanner.io.srgb import linear_to_srgb8, srgb8_to_linear
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -39,11 +40,15 @@ def mask_image(mask: np.ndarray) -> np.ndarray:
 
 
 def render_mesh(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 800, height: int = 800,
-                elevation_deg: float = 25.0, azimuth_deg: float = -60.0) -> np.ndarray:
-    """A grey Lambert-shaded render of a mesh (turntable frame, z up) by ray casting; no display needed."""
+                elevation_deg: float = 25.0, azimuth_deg: float = -60.0,
+                colours: np.ndarray | None = None) -> np.ndarray:
+    """A Lambert-shaded render of a mesh (turntable frame, z up) by ray casting; no display needed.
+
+    Grey (H, W) uint8, or with ``colours`` ((V, 3) uint8 sRGB vertex colours) RGB (H, W, 3).
+    """
     img = np.full((height, width), 30, np.uint8)
     if len(triangles) == 0:
-        return img
+        return img if colours is None else np.repeat(img[..., None], 3, axis=2)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     centre = (lo + hi) / 2
     radius = float(np.linalg.norm(hi - lo)) / 2
@@ -63,5 +68,15 @@ def render_mesh(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 800
     light = -d * 0.6 + 0.4 * np.array([0.0, 0.0, 1.0])
     light /= np.linalg.norm(light, axis=1, keepdims=True)
     shade = np.abs(np.einsum("ij,ij->i", n, light))
-    val = np.where(np.isfinite(t), 40 + 200 * shade, 30)
-    return val.reshape(height, width).astype(np.uint8)
+    hit_mask = np.isfinite(t)
+    if colours is None:
+        val = np.where(hit_mask, 40 + 200 * shade, 30)
+        return val.reshape(height, width).astype(np.uint8)
+    # Barycentric vertex colour at each hit, shaded (in linear light) and encoded back to sRGB.
+    prim = np.where(hit_mask, hit["primitive_ids"].numpy(), 0).astype(np.int64)
+    uv = hit["primitive_uvs"].numpy().astype(np.float64)
+    corners = srgb8_to_linear(colours)[triangles[prim]]          # (N, 3 corners, 3)
+    bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
+    colour = np.einsum("nk,nkc->nc", bary, corners) * (0.25 + 0.85 * shade)[:, None]
+    out = np.where(hit_mask[:, None], linear_to_srgb8(colour), 30).astype(np.uint8)
+    return out.reshape(height, width, 3)

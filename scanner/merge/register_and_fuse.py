@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
@@ -27,6 +28,7 @@ from scanner.fusion import meshing
 from scanner.fusion.platform_closure import close_on_platform
 from scanner.fusion.tsdf import TsdfVolume
 from scanner.geometry.range_scan import RangeScan
+from scanner.io.srgb import linear_to_srgb8
 from scanner.registration.multiview import RegistrationOptions, RegistrationResult, register_views
 
 log = logging.getLogger(__name__)
@@ -84,6 +86,7 @@ class Reconstruction:
     first_view: object | None       # the method's products for the first scan (previews)
     timings_s: dict[str, float]
     stage_s_per_view: dict[str, list[float]]
+    colours: np.ndarray | None = None   # (V, 3) uint8 sRGB, when the scans had colour
 
 
 def register(session: Path, scans: list[RangeScan], options: ReconstructOptions) -> RegistrationResult | None:
@@ -101,8 +104,8 @@ def register(session: Path, scans: list[RangeScan], options: ReconstructOptions)
 
 def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool = True,
          timings: dict[str, list[float]] | None = None):
-    """Stage 3: TSDF fusion and meshing."""
-    volume = TsdfVolume(voxel_m=options.voxel_m)
+    """Stage 3: TSDF fusion and meshing; vertex colours when the scans have colour."""
+    volume = TsdfVolume(voxel_m=options.voxel_m, colour=any(s.colour is not None for s in scans))
     for scan in tqdm(scans, desc="fuse", unit="view", disable=not progress, leave=False):
         t0 = time.perf_counter()
         volume.integrate(scan)
@@ -118,5 +121,24 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
         rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
         v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
         log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
-    return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+    mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
                               max_hole_radius_m=options.max_hole_radius_m)
+    if volume.colour:
+        mesh.colours = vertex_colours(volume, mesh.vertices)
+    return mesh
+
+
+def vertex_colours(volume: TsdfVolume, vertices: np.ndarray) -> np.ndarray | None:
+    """sRGB colours of ``vertices`` from the volume's colour channel, (V, 3) uint8, or None if it has none.
+
+    Vertices the fusion gave no colour (the cap closed on the platform, filled holes, surfaces seen
+    only at grazing light) take the colour of the nearest coloured vertex.
+    """
+    linear = volume.colour_at(vertices)
+    known = np.isfinite(linear).all(axis=1)
+    if not known.any():
+        return None
+    if not known.all():
+        _, nearest = cKDTree(vertices[known]).query(vertices[~known])
+        linear[~known] = linear[known][nearest]
+    return linear_to_srgb8(linear)

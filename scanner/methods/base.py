@@ -30,6 +30,7 @@ import numpy as np
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.geometry.range_scan import RangeScan
+from scanner.geometry.surface_colour import with_surface_colour
 from scanner.geometry.working_volume import WorkingVolume
 
 
@@ -48,12 +49,16 @@ class FrameSpec:
         Laser ``i`` on when ``lasers[i]``; lasers beyond the tuple are off.
     exposure_s : float or None
         Exposure for this frame; None: the camera's configured exposure.
+    colour : bool
+        Store this frame in colour when the camera gives colour (e.g. the white frame, which
+        colours the mesh); other frames of a method that is not ``colour`` are stored grey.
     """
 
     name: str
     pattern: str | None = None
     lasers: tuple[bool, ...] = ()
     exposure_s: float | None = None
+    colour: bool = False
 
 
 @dataclass(frozen=True)
@@ -200,6 +205,14 @@ class ScanMethod(ABC):
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
         """Range scans from the captured frames, posed from the reported turntable angles."""
+
+
+def with_white_frame_colour(scan: RangeScan, reader: SessionReader, station: int, white: str, black: str,
+                            calibration: RigCalibration) -> RangeScan:
+    """``scan`` coloured from station ``station``'s projector-white and black frames (named ``white``,
+    ``black``; :mod:`scanner.geometry.surface_colour`)."""
+    frames = reader.load_frames(station, [white, black])
+    return with_surface_colour(scan, frames[0], frames[1], calibration)
 
 
 def parse_options(cls: type, values: Mapping[str, Any], *, what: str) -> Any:

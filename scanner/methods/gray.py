@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -31,6 +32,7 @@ from scanner.methods.base import (
     ScanPlan,
     SessionReader,
     Station,
+    with_white_frame_colour,
 )
 from scanner.views.gray import ViewOptions, process_view
 
@@ -49,10 +51,13 @@ class GrayOptions:
         Refine stripe boundaries to sub-pixel precision.
     min_modulation, min_bit_contrast, min_bit_contrast_fraction : float
         The decoder's thresholds (:class:`scanner.decoding.graycode.GrayDecodeOptions`).
+    vertex_colour : bool
+        Colour the scan from the white and black frames (stored in colour by a colour camera).
     """
 
     rows: bool = True
     subpixel: bool = True
+    vertex_colour: bool = True
     min_modulation: float = GrayDecodeOptions.min_modulation
     min_bit_contrast: float = GrayDecodeOptions.min_bit_contrast
     min_bit_contrast_fraction: float = GrayDecodeOptions.min_bit_contrast_fraction
@@ -91,7 +96,8 @@ class GrayCodeMethod(ScanMethod):
         patterns = [s.name for s in self.sequence(projector_size).specs]
         exposures = list(enumerate(plan.exposures_s)) if len(plan.exposures_s) > 1 else \
             [(None, plan.exposures_s[0] if plan.exposures_s else None)]
-        frames = tuple(FrameSpec(_frame_name(p, k), pattern=p, exposure_s=e) for k, e in exposures for p in patterns)
+        frames = tuple(FrameSpec(_frame_name(p, k), pattern=p, exposure_s=e, colour=p in ("white", "black"))
+                       for k, e in exposures for p in patterns)
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
     def pattern_image(self, pattern: str, projector_size: tuple[int, int]) -> np.ndarray:
@@ -115,6 +121,11 @@ class GrayCodeMethod(ScanMethod):
                                              options=view_options))
             scan = products[0].scan if len(products) == 1 else _merge([p.scan for p in products])
             timings = {k: sum(p.timings_s.get(k, 0.0) for p in products) for k in products[0].timings_s}
+            if self.options.vertex_colour:
+                t = time.perf_counter()
+                scan = with_white_frame_colour(scan, reader, station.index, groups[0][0], groups[0][1],
+                                               calibration)
+                timings["colour"] = time.perf_counter() - t
             yield MethodScan(f"station_{station.index:03d}", scan, timings, products[0])
 
 

@@ -22,6 +22,7 @@ import functools
 import logging
 import math
 import re
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -42,6 +43,7 @@ from scanner.methods.base import (
     ScanPlan,
     SessionReader,
     Station,
+    with_white_frame_colour,
 )
 from scanner.views.phase import PhaseViewOptions, process_phase_view
 
@@ -63,6 +65,8 @@ class PhaseOptions:
         The decoder's settings (:class:`scanner.decoding.phase_decode.PhaseDecodeOptions`). The
         mixed-pixel filter is on (0.5) here: it removes most wrong decodes on shadow and
         depth edges for a few per cent of the pixels (fewer at higher resolution).
+    vertex_colour : bool
+        Colour the scan from the white and black frames (stored in colour by a colour camera).
     """
 
     unwrapping: str = "gray"
@@ -77,6 +81,7 @@ class PhaseOptions:
     saturation_level: float | None = PhaseDecodeOptions.saturation_level
     camera_gamma: float | None = None
     min_neighbour_modulation_fraction: float | None = 0.5
+    vertex_colour: bool = True
 
     def __post_init__(self) -> None:
         # Fail on a bad sequence when the options are given, not at the first capture.
@@ -119,7 +124,8 @@ class PhaseShiftMethod(ScanMethod):
         patterns = [s.name for s in self.sequence(projector_size).specs]
         exposures = list(plan.exposures_s) if len(plan.exposures_s) > 1 else [None]
         single = plan.exposures_s[0] if len(plan.exposures_s) == 1 else None
-        frames = tuple(FrameSpec(_frame_name(p, e), pattern=p, exposure_s=e if e is not None else single)
+        frames = tuple(FrameSpec(_frame_name(p, e), pattern=p, exposure_s=e if e is not None else single,
+                                 colour=p in ("white", "black"))
                        for e in exposures for p in patterns)
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
@@ -152,7 +158,13 @@ class PhaseShiftMethod(ScanMethod):
                 frames, exclude = merged.frames, merged.saturated
             products = process_phase_view(frames, seq, calibration, station.angle_deg, volume=volume,
                                           options=view_options, exclude=exclude)
-            yield MethodScan(f"station_{station.index:03d}", products.scan, products.timings_s, products)
+            scan, timings = products.scan, dict(products.timings_s)
+            if self.options.vertex_colour:
+                t = time.perf_counter()
+                names = groups[0][1]            # white and black come first in every exposure's frames
+                scan = with_white_frame_colour(scan, reader, station.index, names[0], names[1], calibration)
+                timings["colour"] = time.perf_counter() - t
+            yield MethodScan(f"station_{station.index:03d}", scan, timings, products)
 
 
 def _exposure_groups(names: tuple[str, ...], patterns: list[str]) -> list[tuple[float | None, list[str]]]:

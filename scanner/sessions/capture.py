@@ -219,7 +219,7 @@ class _Capturer:
                 changed = self.apply(spec, st.index, events)
                 frame, discarded = self.take(spec, st.index, changed, events)
                 image = frame.image
-                if image.ndim == 3 and not self.method.colour:
+                if image.ndim == 3 and not (self.method.colour or spec.colour):
                     image = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
                 name = f"{k:03d}_{spec.name}.png"
                 job = writer.submit(write_png, folder / name, image, rgb=image.ndim == 3)

@@ -38,6 +38,7 @@ import numpy as np
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
+from scanner.io.images import to_grey
 from scanner.methods.base import FrameSpec, ScanPlan, Station, StationFrames
 
 log = logging.getLogger(__name__)
@@ -126,7 +127,8 @@ class Manifest:
             raise ScannerError(f"session format {d['version']} is newer than this program understands "
                                f"({FORMAT_VERSION}); upgrade scanner")
         stations = tuple(Station(int(s["index"]), float(s["angle_deg"]),
-                                 tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"])
+                                 tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"],
+                                                 bool(f.get("colour", False)))
                                        for f in s["frames"])) for s in d["stations"])
         ps = d.get("projector_size")
         return cls(d["created"], d["software"], d["rig_file"], d["rig_text"], d["devices"],
@@ -290,6 +292,8 @@ class Session:
 
         with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
             images = list(pool.map(read, [by_name[n] for n in names]))
+        if len({im.ndim for im in images}) > 1:     # frames kept in colour among grey ones: all grey
+            images = [to_grey(im) for im in images]
         shapes = {im.shape for im in images}
         if len(shapes) != 1:
             raise ScannerError(f"the frames of station {index} differ in size {sorted(shapes)}; recapture it")

@@ -156,11 +156,12 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     timings["fusion_meshing"] = time.perf_counter() - t
     out = mesh_path or work / "mesh.ply"
     write_mesh(out, Mesh(mesh.vertices, mesh.triangles, mesh.normals,
-                         ["scanner " + __version__, f"session {session.path.name}, method {method_name}"]))
+                         ["scanner " + __version__, f"session {session.path.name}, method {method_name}"],
+                         colours=mesh.colours))
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
     record["calibration"] = "session" if calibration is session.calibration else calibration.source
     write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
-                          timings, per_view)
+                          timings, per_view, mesh.colours)

@@ -34,7 +34,7 @@ from calibration.errors import ScannerError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.geometry.working_volume import WorkingVolume
-from scanner.methods import ScanMethod, get_method
+from scanner.methods import ScanMethod, Station, get_method
 from scanner.sessions.capture import CaptureSummary, FaultPolicy, capture_session
 from scanner.sessions.folder import Manifest, Session, StationRecord
 from scanner.sessions.rig_file import RigFile, build_rig, load_rig_file, parse_rig_file
@@ -181,6 +181,10 @@ def session_method(session: Session, options: dict | None = None) -> ScanMethod:
     return get_method(m.method, values)
 
 
+def _plain(station: Station) -> Station:
+    return dataclasses.replace(station, frames=tuple(dataclasses.replace(f, colour=False) for f in station.frames))
+
+
 def resume_scan(path: str | Path, *, method: str | None = None, views: int | None = None,
                 progress: bool = True, rig: Rig | None = None) -> ScanOutcome:
     """Capture the stations of session ``path`` that are not complete (``rig``: as for :func:`start_scan`)."""
@@ -204,7 +208,9 @@ def resume_scan(path: str | Path, *, method: str | None = None, views: int | Non
             raise ScannerError(f"the rig's camera/projector are now {now} but {path} was captured with {then}; "
                                f"connect the same devices at the same resolutions, or start a new session")
         fresh = scan_method.stations(m.plan, projector_size=m.projector_size)
-        if tuple(fresh) != m.stations:
+        # Whether a frame is stored in colour does not change what is captured (sessions from before
+        # the flag resume as they were, storing every frame grey).
+        if [_plain(s) for s in fresh] != [_plain(s) for s in m.stations]:
             raise ScannerError(f"the stations of {path} differ from what this version of method {m.method!r} "
                                f"plans; resume it with the scanner version that started it ({m.software})")
         summary = _capture(session, rig, scan_method, rig_file.faults, progress)
