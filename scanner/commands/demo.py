@@ -52,6 +52,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="a first look in under a minute: a 320-pixel camera, 8 stops (48 for the laser), a "
                            "shorter calibration session, no second reconstruction with the true calibration; "
                            "--camera-width and --views still apply")
+    demo.add_argument("--keep-frames", choices=("decoded", "all", "none"), default="decoded",
+                      help="what stays on disk of the frames once used: decoded (default: the range scans, the "
+                           "frames that colour them and each calibration view's white frame; enough to resume "
+                           "and to reprocess from the range scans), all (to decode again with other options), "
+                           "none")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -79,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
                                   rig_options=name_values(args.rig_option, option="--rig-option"),
                                   method_options=name_values(args.method_option, option="--method-option"),
                                   register=False if args.no_registration else None, true_calibration=args.true_calibration,
-                                  quick=args.quick))
+                                  quick=args.quick, keep_frames=args.keep_frames))
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']}; method {report['method']})")

@@ -22,8 +22,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--voxel-mm", type=positive_float, default=None,
                    help="fusion voxel size in mm (default: from the camera's resolution)")
     p.add_argument("--no-registration", action="store_true", help="trust the turntable's reported angles")
-    p.add_argument("--from-stage", choices=("scans", "poses", "mesh"), default="scans",
-                   help="first stage to run; earlier ones are read from the session (default scans)")
+    p.add_argument("--from-stage", choices=("scans", "poses", "mesh"), default=None,
+                   help="first stage to run; earlier ones are read from the session (default scans, or poses "
+                        "when the session's frames were removed by --keep-frames)")
     p.add_argument("--calibration", type=Path, default=None,
                    help="use this rig calibration (JSON, or OpenCV YAML/XML) instead of the session's")
     p.add_argument("--workdir", type=Path, default=None,
@@ -43,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         mesh_format(args.out)       # an unknown extension fails now, not after the reconstruction
     session = Session(args.session)
+    from_stage = args.from_stage or ("poses" if session.frames_removed else "scans")
+    if args.from_stage is None and from_stage == "poses":
+        print(f"{args.session}: its frames were removed after the range scans were made; reconstructing "
+              f"from those (--from-stage poses)")
     calibration = None
     if args.calibration is not None:
         if args.calibration.suffix.lower() in (".yaml", ".yml", ".xml"):
@@ -56,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         options = replace(options, voxel_m=args.voxel_mm / 1000.0)
     result = reconstruct_session(session, options=options,
                                  method_options=name_values(args.method_option, option="--method-option"),
-                                 from_stage=args.from_stage, mesh_path=args.out, progress=not args.no_progress,
+                                 from_stage=from_stage, mesh_path=args.out, progress=not args.no_progress,
                                  calibration=calibration, work_dir=args.workdir)
     out = args.out or (args.workdir or args.session) / "mesh.ply"
     print(f"mesh: {out}  ({len(result.triangles)} triangles, watertight: {result.mesh_stats.watertight}); "

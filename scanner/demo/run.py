@@ -52,8 +52,11 @@ from scanner.demo.report import (
     write_previews,
 )
 from scanner.io.ply import read_ply
+from scanner.io.removed_frames import KEEP_FRAMES
 from scanner.methods import ScanPlan, get_method, method_names
+from scanner.rig_calibration.prune import prune_calibration_frames
 from scanner.rig_calibration.session import CalibrationSessionOptions
+from scanner.sessions.prune import prune_session_frames
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
 
@@ -105,6 +108,12 @@ class DemoOptions:
         A first look: a smaller camera (:data:`QUICK_CAMERA_WIDTH`) and fewer stops unless given,
         a shorter calibration session (8 board poses, 3 on the turntable), no second reconstruction
         with the true calibration, and fewer samples for the accuracy figures.
+    keep_frames : {"decoded", "all", "none"}
+        What stays on disk of the frames once they are used: ``decoded`` (default) keeps each
+        session's range scans and the frames that colour them and each calibration view's white
+        frame, enough to resume and to reprocess from the range scans; ``all`` every frame (to decode
+        again, with other options); ``none`` no frame (:mod:`scanner.sessions.prune`,
+        :mod:`scanner.rig_calibration.prune`).
     """
 
     out_dir: Path
@@ -121,6 +130,7 @@ class DemoOptions:
     register: bool | None = None
     true_calibration: bool = False
     quick: bool = False
+    keep_frames: str = "decoded"
 
     def views_for(self, method: str) -> int:
         if self.views is not None:
@@ -183,7 +193,7 @@ def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None
 def _check_settings(out: Path, options: DemoOptions) -> None:
     """Refuse to resume a folder made with other settings (its frames and calibration would be mixed)."""
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
-                if k not in ("out_dir", "progress", "methods", "voxel_m", "register")}
+                if k not in ("out_dir", "progress", "methods", "voxel_m", "register", "keep_frames")}
     path = out / "demo.json"
     if path.exists():
         old = json.loads(path.read_text()).get("settings")
@@ -196,6 +206,8 @@ def _check_settings(out: Path, options: DemoOptions) -> None:
 
 def run_demo(options: DemoOptions) -> dict:
     """Calibrate, scan with each method, reconstruct and evaluate; returns the report (also ``report.json``)."""
+    if options.keep_frames not in KEEP_FRAMES:
+        raise ScannerError(f"keep_frames must be one of {', '.join(KEEP_FRAMES)}, got {options.keep_frames!r}")
     unknown = [m for m in options.methods if m not in method_names()]
     if unknown or not options.methods:
         raise ScannerError(f"unknown method(s) {', '.join(unknown) or '(none given)'}; "
@@ -224,6 +236,7 @@ def run_demo(options: DemoOptions) -> dict:
                                             reopen=lambda width: _open_sim(options, options.methods[0], width),
                                             options=QUICK_CALIBRATION if options.quick else None)
             timings["calibration"] = time.perf_counter() - t
+            prune_calibration_frames(out / "calibration", options.keep_frames)
     calibration.save(out / "calibration.json")
 
     # 2-4. One session per method.
@@ -277,8 +290,10 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     timings["capture"] = time.perf_counter() - t
     register = options.register if options.register is not None else method != "laser"
     recon = default_options(session, voxel_m=options.voxel_m, register_views=register)
+    # A session whose frames were removed (a finished run, resumed) reprocesses from its range scans.
+    stage = "poses" if session.frames_removed else "scans"
     t = time.perf_counter()
-    result = reconstruct_session(session, options=recon, progress=options.progress)
+    result = reconstruct_session(session, options=recon, progress=options.progress, from_stage=stage)
     timings["reconstruct"] = time.perf_counter() - t
     timings.update({f"reconstruct_{k}": v for k, v in result.timings_s.items()})
     truth = read_ply(folder / "ground_truth" / "object_placed.ply")
@@ -304,14 +319,17 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
         "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(),
         "colour": None if colour is None else colour.to_dict(),
     }
-    if calibration is not true_calibration and not options.quick:
+    twin_dir = folder / "true_calibration"
+    if calibration is not true_calibration and not options.quick and (
+            stage == "scans" or (twin_dir / "scans" / "index.json").exists()):
         # Ground truth, for the report only: the same frames reconstructed with the true calibration.
         t = time.perf_counter()
-        twin = reconstruct_session(session, options=recon, progress=options.progress,
-                                   calibration=true_calibration, work_dir=folder / "true_calibration")
+        twin = reconstruct_session(session, options=recon, progress=options.progress, from_stage=stage,
+                                   calibration=true_calibration, work_dir=twin_dir)
         report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
                                                             truth.triangles).to_dict()
         timings["reconstruct_true_calibration"] = time.perf_counter() - t
     write_text_atomic(folder / "report.json", json.dumps(report, indent=2, default=json_default))
+    prune_session_frames(session, options.keep_frames)
     return report
 

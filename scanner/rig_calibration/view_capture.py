@@ -27,6 +27,7 @@ from drivers.projector import Projector
 from drivers.turntable import Turntable
 from scanner.decoding.graycode import GrayCodeSequence
 from scanner.io.images import to_grey, write_png
+from scanner.io.removed_frames import removed_message
 
 log = logging.getLogger(__name__)
 
@@ -125,6 +126,9 @@ def load_view_frames(session: Path, record: ViewRecord, *, verify: bool = True) 
 
     def read(f: CapturedFrame) -> np.ndarray:
         path = folder / f.file
+        if not path.exists() and (why := removed_message(path)):
+            raise ScannerError(f"{why}; the calibration it gave is kept, but re-estimating from these frames "
+                               f"needs a calibration session captured again (--keep-frames all keeps them)")
         data = path.read_bytes() if path.exists() else b""
         if verify and hashlib.sha256(data).hexdigest() != f.sha256:
             raise ScannerError(f"frame {path} is missing or does not match its checksum; "

@@ -39,6 +39,8 @@ from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.io.images import to_grey
+from scanner.io.removed_frames import MARKER as REMOVED_MARKER
+from scanner.io.removed_frames import removed_frames, removed_message
 from scanner.methods.base import FrameSpec, ScanPlan, Station, StationFrames
 
 log = logging.getLogger(__name__)
@@ -237,9 +239,11 @@ class Session:
             problems.append("its frames are not the ones the plan asks for")
         if verify:
             folder = self.station_dir(index)
+            removed = removed_frames(folder)        # deleted on purpose after reconstruction
+            kept = [f for f in rec.frames if f.file not in removed]
             with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
-                sums = list(pool.map(lambda f: file_sha256(folder / f.file), rec.frames))
-            for f, s in zip(rec.frames, sums):
+                sums = list(pool.map(lambda f: file_sha256(folder / f.file), kept))
+            for f, s in zip(kept, sums):
                 if s != f.sha256:
                     problems.append(f"{f.file} is {'missing' if s is None else 'changed'}")
         return problems
@@ -280,6 +284,9 @@ class Session:
 
         def read(f: FrameRecord) -> np.ndarray:
             path = folder / f.file
+            if not path.exists() and (why := removed_message(path)):
+                raise ScannerError(f"{why}; reconstruct from the range scans ('scanner reconstruct {self.path} "
+                                   f"--from-stage poses'), or scan again keeping them (--keep-frames all)")
             data = path.read_bytes() if path.exists() else b""
             if hashlib.sha256(data).hexdigest() != f.sha256:
                 raise ScannerError(f"frame {path} is missing or does not match its checksum; recapture the "
@@ -298,6 +305,11 @@ class Session:
         if len(shapes) != 1:
             raise ScannerError(f"the frames of station {index} differ in size {sorted(shapes)}; recapture it")
         return np.stack(images)
+
+    @property
+    def frames_removed(self) -> bool:
+        """Some station's frames were removed on purpose (``--keep-frames``): the scans stage cannot rerun."""
+        return any((self.station_dir(s.index) / REMOVED_MARKER).exists() for s in self.stations)
 
     def write_run(self, run: str, *, captured: list[int], skipped: list[int]) -> None:
         """Record a capture run: when, with what software, which stations it set out to capture."""

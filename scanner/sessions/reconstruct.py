@@ -129,6 +129,9 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     calibration = calibration if calibration is not None else session.calibration
     if from_stage not in STAGES:
         raise ScannerError(f"unknown stage {from_stage!r}; stages: {', '.join(STAGES)}")
+    if from_stage == "scans" and session.frames_removed:
+        raise ScannerError(f"the frames of {session.path} were removed after its range scans were made "
+                           f"(--keep-frames); reconstruct from them with --from-stage poses")
     options = options or default_options(session)
     timings: dict[str, float] = {}
     per_view: dict[str, list[float]] = {}
@@ -140,7 +143,11 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     else:
         if method_options:
             raise ScannerError("--method-option changes the range scans: rerun from the scans stage")
-        scans = _load_scans(work)
+        source = work
+        if (not (work / "scans" / "index.json").exists() and calibration is session.calibration
+                and (session.path / "scans" / "index.json").exists()):
+            source = session.path       # a new work folder reprocessing the session's own range scans
+        scans = _load_scans(source)
     timings["scans"] = time.perf_counter() - t
     t = time.perf_counter()
     reg = None

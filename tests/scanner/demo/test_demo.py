@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, progress=False)
+    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, progress=False, keep_frames="all")
     return out, options, run_demo(options)
 
 
