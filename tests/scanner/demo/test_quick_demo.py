@@ -1,0 +1,63 @@
+"""``scanner demo --quick`` from the command line, on the multi-coloured vase with a colour camera.
+
+The figures are pinned within about 2x of those measured for the README (320x256 camera, 8 stops,
+seed 0): median error 0.39 mm, completeness 79.5%, colour error CIE76 delta E*ab 4.1 after one
+exposure gain (1.18) and 7.8 as stored; the folder keeps 15 MB (``--keep-frames decoded``).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from scanner.cli import main
+from scanner.fusion.meshing import mesh_stats
+from scanner.io.mesh import read_mesh
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick") / "demo"
+    code = main(["demo", "--quick", "--out", str(out), "--rig-option", "object_colour=patches",
+                 "--rig-option", "camera_colour=true"])
+    return out, code, json.loads((out / "report.json").read_text())
+
+
+def test_quick_demo_scans_calibrated_with_colour(quick):
+    out, code, report = quick
+    assert code == 0
+    assert report["options"]["quick"] and report["views"] == 8 and report["methods"]["gray"]["camera"] == [320, 256]
+    assert report["calibration_source"] == "estimated" and report["accuracy_true_calibration"] is None
+    acc, colour = report["accuracy"], report["colour"]
+    assert acc["accuracy_median_m"] < 0.0008 and acc["completeness"] > 0.4 and report["mesh"]["watertight"]
+    assert colour["delta_e_median"] < 8.2 and colour["delta_e_median_as_stored"] < 16
+    assert 0.6 < colour["exposure_gain"] < 2.4 and colour["vertices"] > 2000
+    mesh = read_mesh(out / "mesh.ply")
+    assert mesh.colours is not None and len(np.unique(mesh.colours // 32, axis=0)) > 10   # many colours
+    assert (out / "scan_gray" / "previews" / "mesh_colour.png").exists()
+
+
+def test_quick_demo_keeps_what_resumes_and_reprocesses(quick):
+    out, _, _ = quick
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    assert size < 30e6                                        # 15 MB measured
+    pose_frames = {p.name[4:] for p in (out / "calibration" / "poses").rglob("*.png")}
+    assert pose_frames == {"white.png"}
+    station = {p.name[4:] for p in (out / "scan_gray" / "frames").rglob("*.png")}
+    assert station == {"white.png", "black.png"}
+    assert (out / "scan_gray" / "scans" / "index.json").exists()
+
+
+def test_the_quick_mesh_exports_for_a_slicer_and_the_web(quick, tmp_path, capsys):
+    out, _, _ = quick
+    assert main(["export", str(out / "mesh.ply"), "--out", str(tmp_path / "vase.stl"), "--scale", "mm"]) == 0
+    assert "watertight: yes" in capsys.readouterr().out
+    stl = read_mesh(tmp_path / "vase.stl")
+    assert mesh_stats(stl.vertices, stl.triangles).watertight
+    assert main(["export", str(out / "mesh.ply"), "--out", str(tmp_path / "vase.glb")]) == 0
+    glb = read_mesh(tmp_path / "vase.glb")
+    ply = read_mesh(out / "mesh.ply")
+    assert len(glb.vertices) == len(ply.vertices) == len(stl.vertices)
+    assert np.abs(glb.vertices - ply.vertices).max() < 1e-6
