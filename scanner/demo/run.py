@@ -218,6 +218,9 @@ def run_demo(options: DemoOptions) -> dict:
     # Building the rig checks the object and every rig option, and the methods their options, before
     # anything is written: a mistyped option must not leave a demo.json that then refuses the corrected command.
     rig = _open_sim(options, options.methods[0])
+    if str(options.rig_options.get("object_colour", "")) == "patches" and "camera_colour" not in options.rig_options:
+        log.warning("the simulated camera is monochrome, so the mesh's colours will be grey; add "
+                    "--rig-option camera_colour=true for a colour camera")
     projector_size = None if rig.projector is None else tuple(rig.projector.resolution)
     for method in options.methods:
         get_method(method, options.method_options).stations(ScanPlan.evenly(options.views_for(method)),
