@@ -46,14 +46,13 @@ def camera_gamma_of(calibration: RigCalibration) -> float:
     return float(gamma) if gamma and gamma > 0 else DEFAULT_CAMERA_GAMMA
 
 
-def _full_scale(frame: np.ndarray) -> float:
-    if np.issubdtype(frame.dtype, np.integer):
-        return float(np.iinfo(frame.dtype).max)
-    return 1.0
-
-
-def _rgb(frame: np.ndarray) -> np.ndarray:
-    return frame if frame.ndim == 3 else np.repeat(frame[..., None], 3, axis=2)
+def _linearised(values: np.ndarray, gamma: float) -> np.ndarray:
+    """Camera readings (integer or float in [0, 1]) to linear light in [0, 1], float32 (a lookup for integers)."""
+    if np.issubdtype(values.dtype, np.integer):
+        full = np.iinfo(values.dtype).max
+        lut = (np.arange(full + 1, dtype=np.float64) / full) ** (1.0 / gamma)
+        return lut.astype(np.float32)[values]
+    return np.clip(values.astype(np.float32), 0.0, 1.0) ** np.float32(1.0 / gamma)
 
 
 def projector_reference_distance_m(calibration: RigCalibration) -> float:
@@ -88,17 +87,25 @@ def surface_colour(white: np.ndarray, black: np.ndarray, scan: RangeScan, calibr
     if calibration.projector is None or calibration.camera_from_projector is None:
         raise ValueError("surface colour needs the projector's pose in the calibration")
     gamma = camera_gamma_of(calibration) if camera_gamma is None else float(camera_gamma)
-    full = _full_scale(white)
-    w = _rgb(white).astype(np.float32) / full
-    b = _rgb(black).astype(np.float32) / full
-    signal = np.clip(w ** (1.0 / gamma) - b ** (1.0 / gamma), 0.0, None)
-    to_light = calibration.camera_from_projector[:3, 3].astype(np.float32) - np.nan_to_num(scan.points)
-    d = np.linalg.norm(to_light, axis=2)
-    cos = np.einsum("hwk,hwk->hw", scan.normals, to_light) / np.maximum(d, 1e-9)
+    h, w = scan.camera.shape
+    channels = white.shape[2] if white.ndim == 3 else 1
+    white_px, black_px = white.reshape(h * w, channels), black.reshape(h * w, channels)
+    # Only the scan's valid pixels are worked on (typically under half of the image).
+    full = np.iinfo(white.dtype).max if np.issubdtype(white.dtype, np.integer) else 1.0
+    idx = np.flatnonzero(scan.valid.ravel())
+    idx = idx[white_px[idx].max(axis=1) < clip_fraction * full]
+    signal = np.maximum(_linearised(white_px[idx], gamma) - _linearised(black_px[idx], gamma), 0.0)
+    points = scan.points.reshape(-1, 3)[idx]
+    normals = scan.normals.reshape(-1, 3)[idx]
+    to_light = calibration.camera_from_projector[:3, 3].astype(np.float32) - points
+    d2 = np.einsum("nk,nk->n", to_light, to_light)
+    cos = np.einsum("nk,nk->n", normals, to_light) / np.sqrt(np.maximum(d2, 1e-18))
     d0 = projector_reference_distance_m(calibration)
-    usable = scan.valid & (cos >= min_cos) & (w.max(axis=2) < clip_fraction)
-    rho = signal * ((d / d0) ** 2 / np.maximum(cos, min_cos))[..., None]
-    return np.where(usable[..., None], rho, np.nan).astype(np.float32)
+    lit = cos >= min_cos
+    rho = signal[lit] * (d2[lit] / (d0 * d0 * cos[lit]))[:, None]
+    out = np.full((h * w, 3), np.nan, np.float32)
+    out[idx[lit]] = rho          # a grey reading fills all three channels
+    return out.reshape(h, w, 3)
 
 
 def with_surface_colour(scan: RangeScan, white: np.ndarray, black: np.ndarray, calibration: RigCalibration,
