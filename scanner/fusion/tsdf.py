@@ -25,10 +25,13 @@ optical axis (positive in front of the surface, i.e. in free space), with the
 depth of the nearest pixel. They are stored divided by the truncation distance,
 in [-1, 1], as Open3D's extraction expects.
 
-Colour (``colour=True``) is a channel of its own: each voxel within the
-truncation band of a pixel that has a colour (``RangeScan.colour``) keeps the
-running average of those colours with the same per-pixel weight as the
-distance, and its own weight (pixels may have a distance and no colour).
+Colour (``colour=True``) is a four-channel attribute blended exactly as the
+distance is, with the same weights: each updated voxel averages ``(r, g, b, 1)``
+of its pixel's colour (``RangeScan.colour``) when the voxel lies within the
+truncation band and the pixel has a colour, and ``(0, 0, 0, 0)`` otherwise. The
+fourth channel is then the weighted share of the voxel's views that gave it a
+colour, and ``rgb / share`` the weighted mean colour of those views alone
+(pixels may have a distance and no colour, e.g. clipped in the white frame).
 :meth:`TsdfVolume.colour_at` interpolates it trilinearly at the mesh's vertices.
 """
 
@@ -56,6 +59,19 @@ def _transform(a_from_b: np.ndarray, points: np.ndarray) -> np.ndarray:
     p = [points[:, k].astype(np.float64) for k in range(3)]
     r, t = a_from_b[:3, :3], a_from_b[:3, 3]
     return np.stack([p[0] * r[i, 0] + p[1] * r[i, 1] + p[2] * r[i, 2] + t[i] for i in range(3)], axis=1)
+
+
+def _colour_rows(scan: RangeScan, pixels: np.ndarray, in_band: np.ndarray) -> np.ndarray:
+    """(N, 4) float32 rows ``(r, g, b, 1)`` of the scan's colour at flat ``pixels`` where known and
+    ``in_band``, else zeros."""
+    rows = np.zeros((len(pixels), 4), np.float32)
+    if scan.colour is None:
+        return rows
+    colour = scan.colour.reshape(-1, 3)[pixels]
+    known = in_band & np.isfinite(colour).all(axis=1)
+    rows[known, :3] = colour[known]
+    rows[known, 3] = 1.0
+    return rows
 
 
 class TsdfVolume:
@@ -96,14 +112,13 @@ class TsdfVolume:
         self._device = o3d.core.Device("CPU:0")
         self.colour = bool(colour)
         names, channels = ("tsdf", "weight"), (1, 1)
-        if self.colour:     # not "color": Open3D would interpolate that one itself, blind to its weights
-            names, channels = names + ("rgb", "rgb_weight"), channels + (3, 1)
+        if self.colour:     # not "color": Open3D would interpolate that one itself, as if it were plain RGB
+            names, channels = names + ("colour",), channels + (4,)
         self._vbg = o3d.t.geometry.VoxelBlockGrid(
             attr_names=names, attr_dtypes=(o3d.core.float32,) * len(names),
             attr_channels=channels, voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
             block_count=int(block_count), device=self._device)
         self.views_integrated = 0
-        self._pending_colour = None
 
     @property
     def block_count(self) -> int:
@@ -155,7 +170,6 @@ class TsdfVolume:
             Number of voxels updated.
         """
         usable = scan.valid & (scan.confidence > 0)
-        self._pending_colour = None
         if not usable.any():
             return 0
         world = _transform(scan.turntable_from_camera, scan.points[usable])
@@ -190,9 +204,6 @@ class TsdfVolume:
         idx = voxel_idx[update]
         d = (np.minimum(sdf[update], self.truncation_m) / self.truncation_m).astype(np.float32)
         c = conf[update].astype(np.float32)
-        if self.colour and scan.colour is not None:
-            band = update & (sdf <= self.truncation_m)
-            self._pending_colour = (voxel_idx[band], scan.colour.reshape(-1, 3)[flat[band]], conf[band])
 
         # Weighted running average (Curless & Levoy eq. 3-4), weight capped.
         # The attribute arrays are fetched after activation: a rehash reallocates them.
@@ -205,31 +216,21 @@ class TsdfVolume:
             weight[fresh_voxels] = 0.0
         w_old = weight[idx]
         w_new = w_old + c
+        if self.colour:
+            in_band = sdf[update] <= self.truncation_m
+            self._blend_colour(idx, _colour_rows(scan, flat[update], in_band), w_old, w_new, c, fresh)
         tsdf[idx] = (tsdf[idx] * w_old + d * c) / w_new
         weight[idx] = np.minimum(w_new, self.max_weight)
-        if self.colour:
-            self._blend_colour(fresh)
         self.views_integrated += 1
         return int(idx.size)
 
-    def _blend_colour(self, fresh: np.ndarray) -> None:
-        """Weighted running average of the colours :meth:`integrate` set aside (weight capped as the distance's)."""
-        rgb = self._vbg.attribute("rgb").numpy().reshape(-1, 3)
-        rgb_weight = self._vbg.attribute("rgb_weight").numpy().reshape(-1)
+    def _blend_colour(self, idx: np.ndarray, rows: np.ndarray, w_old: np.ndarray, w_new: np.ndarray,
+                      c: np.ndarray, fresh: np.ndarray) -> None:
+        """The colour attribute's running average, with the distance's weights (see the module docstring)."""
+        colour = self._vbg.attribute("colour").numpy().reshape(-1, 4)
         if fresh.size:
-            fresh_voxels = (fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()
-            rgb[fresh_voxels] = 0.0
-            rgb_weight[fresh_voxels] = 0.0
-        pending, self._pending_colour = self._pending_colour, None
-        if pending is None:
-            return
-        idx, colour, conf = pending
-        known = np.isfinite(colour).all(axis=1)
-        idx, colour, c = idx[known], colour[known], conf[known].astype(np.float32)
-        w_old = rgb_weight[idx]
-        w_new = w_old + c
-        rgb[idx] = (rgb[idx] * w_old[:, None] + colour * c[:, None]) / w_new[:, None]
-        rgb_weight[idx] = np.minimum(w_new, self.max_weight)
+            colour[(fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()] = 0.0
+        colour[idx] = (colour[idx] * w_old[:, None] + rows * c[:, None]) / w_new[:, None]
 
     def colour_at(self, points: np.ndarray) -> np.ndarray:
         """Fused colour at turntable-frame ``points`` (N, 3), trilinear over the voxels that have one.
@@ -240,12 +241,10 @@ class TsdfVolume:
         out = np.full((len(p), 3), np.nan)
         if not self.colour or len(p) == 0 or self.block_count == 0:
             return out
-        rgb = self._vbg.attribute("rgb").numpy().reshape(-1, 3)
-        rgb_weight = self._vbg.attribute("rgb_weight").numpy().reshape(-1)
+        colour = self._vbg.attribute("colour").numpy().reshape(-1, 4)
         base = np.floor(p).astype(np.int64)
         frac = p - base
-        total = np.zeros((len(p), 3))
-        weights = np.zeros(len(p))
+        total = np.zeros((len(p), 4))
         hashmap = self._vbg.hashmap()
         for corner in np.ndindex(2, 2, 2):
             voxel = base + corner
@@ -257,11 +256,9 @@ class TsdfVolume:
                     + _BLOCK_RESOLUTION * local[:, 1] + _BLOCK_RESOLUTION**2 * local[:, 2])
             flat = np.where(found, flat, 0)
             tri = np.prod(np.where(np.array(corner) == 1, frac, 1.0 - frac), axis=1)
-            w = np.where(found & (rgb_weight[flat] > 0), tri, 0.0)
-            total += w[:, None] * rgb[flat]
-            weights += w
-        have = weights > 1e-6
-        out[have] = total[have] / weights[have, None]
+            total += np.where(found, tri, 0.0)[:, None] * colour[flat]
+        have = total[:, 3] > 1e-4        # some weight of coloured views nearby
+        out[have] = total[have, :3] / total[have, 3:]
         return out
 
     def extract_mesh(self, *, weight_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
