@@ -1,3 +1,4 @@
 """Files at the edges of the pipeline. Takes arrays (images, maps, meshes); gives lossless PNG frames,
-PLY meshes and preview images, each written atomically, and reads them back with clear errors.
+meshes (PLY, STL, OBJ, GLB: :mod:`scanner.io.mesh`) and preview images, each written atomically, and
+reads them back with clear errors.
 """
