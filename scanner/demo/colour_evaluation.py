@@ -4,8 +4,8 @@ Each vertex is compared with the simulator's true albedo (linear RGB
 reflectance) at the nearest point of the true surface. Both are taken to CIE
 1976 L*a*b* (sRGB primaries, D65 white; a reflectance of 1 in every channel is
 L* = 100) and their distance is ΔE*ab (CIE76): about 1 is a just noticeable
-difference, 2-10 is perceptible at a glance, patches of the palette used by
-the simulator differ by 30-90.
+difference, 2-10 is perceptible at a glance, two colours of the palette used
+by the simulator's patches differ by 13-153 (median 71).
 
 The mesh's colours are reflectances up to one unknown brightness factor (the
 exposure: :mod:`scanner.geometry.surface_colour`), so the error is reported
