@@ -111,4 +111,7 @@ def run(args: argparse.Namespace) -> int:
                   f"{_f(row['median_pct_diagonal'], '.4f'):>7} {_f(row['completeness'], '.3f'):>8} "
                   f"{_f(row['f_score'], '.3f'):>5} {row['watertight']!s:>10} {_f(row['capture_s'], '.0f'):>9}")
     print(f"report: {args.out / 'report.json'}  total {report['timings_s']['total']:.1f} s")
+    size = sum(p.stat().st_size for p in args.out.rglob("*") if p.is_file())
+    print(f"on disk: {size / 1e6:.0f} MB in {args.out} (--keep-frames {args.keep_frames}"
+          + ("; 'all' keeps every frame, to decode again)" if args.keep_frames != "all" else ")"))
     return 0

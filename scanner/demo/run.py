@@ -140,7 +140,7 @@ class DemoOptions:
         return DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
 
     @property
-    def camera_width_or_quick(self) -> int | None:
+    def simulated_camera_width(self) -> int | None:
         """The camera width to simulate (None: the rig's own)."""
         if self.camera_width is None and self.quick:
             return QUICK_CAMERA_WIDTH
@@ -173,8 +173,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
         lines.append("[scan.options]")
         lines += [f"{k} = {_toml(v)}" for k, v in options.method_options.items()]
     lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}"]
-    if options.camera_width_or_quick is not None:
-        lines.append(f"camera_width = {int(options.camera_width_or_quick)}")
+    if options.simulated_camera_width is not None:
+        lines.append(f"camera_width = {int(options.simulated_camera_width)}")
     if options.object_path is not None:
         lines.append(f"object = {_toml(Path(options.object_path).resolve())}")
     rig_options = _method_rig_options(options, method)
@@ -186,7 +186,7 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
 
 def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None):
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.camera_width_or_quick,
+                    camera_width=camera_width or options.simulated_camera_width,
                     **_method_rig_options(options, method))
 
 
@@ -306,8 +306,10 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     timings["evaluation"] = time.perf_counter() - t
     colour = None
     if result.colours is not None:
+        t = time.perf_counter()
         colour = evaluate_colour(result.vertices, result.colours, truth.vertices, truth.triangles,
                                  rig.ground_truth.surface_albedo, max_distance_m=accuracy.threshold_m)
+        timings["colour_evaluation"] = time.perf_counter() - t
     write_previews(folder / "previews", result)
     report = {
         "method": method, "method_options": session.manifest.method_options,
