@@ -63,7 +63,8 @@ def main() -> int:
         "camera": report["methods"][report["method"]]["camera"], "views": report["views"],
         "median_error_mm": None if acc["accuracy_median_m"] is None else acc["accuracy_median_m"] * 1000,
         "completeness": acc["completeness"], "f_score": acc["f_score"], "watertight": report["mesh"]["watertight"],
-        "colour_delta_e_median": colour.get("delta_e_median"), "rig_options": args.rig_option,
+        "colour_delta_e_median": colour.get("delta_e_median"), "colour_exposure_gain": colour.get("exposure_gain"),
+        "colour_delta_e_median_as_stored": colour.get("delta_e_median_as_stored"), "rig_options": args.rig_option,
     }
     print(json.dumps(rounded(result)))
     return 0
