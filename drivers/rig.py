@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, Self
 
 import numpy as np
 
@@ -61,7 +61,7 @@ class Rig:
         return [d for d in (self.camera, *self.cameras.values(), self.projector, self.turntable, self.laser)
                 if d is not None]
 
-    def __enter__(self) -> Rig:
+    def __enter__(self) -> Self:
         self._stack = contextlib.ExitStack()
         try:
             for d in self.devices():

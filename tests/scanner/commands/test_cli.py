@@ -14,7 +14,7 @@ from tests.paths import ROOT
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run([sys.executable, "-m", "scanner.cli", *args], capture_output=True, text=True,
-                          env=env, cwd=cwd or ROOT, timeout=300)
+                          env=env, cwd=cwd or ROOT, timeout=300, check=False)
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess, *needles: str) -> None:

@@ -67,7 +67,7 @@ def test_rerun_resumes_without_recapturing(demo_run):
 
 
 def test_resume_with_other_settings_is_refused(demo_run):
-    out, options, _ = demo_run
+    _, options, _ = demo_run
     from dataclasses import replace
     with pytest.raises(ScannerError, match="other settings"):
         run_demo(replace(options, views=9))
@@ -78,7 +78,7 @@ def test_incomplete_station_is_captured_again(tmp_path):
     run_demo(options)
     station = tmp_path / "scan_gray" / "frames" / "station_001"
     (station / "station.json").unlink()          # as if the process died before the station was complete
-    first = sorted(station.glob("*.png"))[0]
+    first = min(station.glob("*.png"))
     first.write_bytes(b"half a file")
     report = run_demo(options)
     assert json.loads((station / "station.json").read_text())["index"] == 1

@@ -93,7 +93,7 @@ def test_growing_the_block_table_does_not_change_the_result():
         meshes.append(volume.extract_mesh())
     assert len(meshes[0][0]) > 1000
     # Extraction is multi-threaded, so compare the meshes independently of vertex order.
-    (v0, t0), (v1, t1) = meshes
+    (v0, _), (v1, _) = meshes
     np.testing.assert_array_equal(v0[np.lexsort(v0.T)], v1[np.lexsort(v1.T)])
     corners = [np.sort(np.sort(v[t].reshape(len(t), 9), axis=1), axis=0) for v, t in meshes]
     np.testing.assert_array_equal(corners[0], corners[1])
