@@ -33,7 +33,7 @@ from scanner import __version__
 from scanner.geometry.range_scan import RangeScan
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.io import previews
-from scanner.io.ply import write_ply
+from scanner.io.mesh import Mesh, write_mesh
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
 from scanner.methods.base import MethodScan
 from scanner.progress.events import artifact, task
@@ -153,6 +153,9 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     calibration = calibration if calibration is not None else session.calibration
     if from_stage not in STAGES:
         raise ScannerError(f"unknown stage {from_stage!r}; stages: {', '.join(STAGES)}")
+    if from_stage == "scans" and session.frames_removed:
+        raise ScannerError(f"the frames of {session.path} were removed after its range scans were made "
+                           f"(--keep-frames); reconstruct from them with --from-stage poses")
     options = options or default_options(session)
     timings: dict[str, float] = {}
     per_view: dict[str, list[float]] = {}
@@ -164,7 +167,11 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     else:
         if method_options:
             raise ScannerError("--method-option changes the range scans: rerun from the scans stage")
-        scans = _load_scans(work)
+        source = work
+        if (not (work / "scans" / "index.json").exists() and calibration is session.calibration
+                and (session.path / "scans" / "index.json").exists()):
+            source = session.path       # a new work folder reprocessing the session's own range scans
+        scans = _load_scans(source)
     timings["scans"] = time.perf_counter() - t
     t = time.perf_counter()
     reg = None
@@ -182,8 +189,9 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     mesh = fuse(scans, options, progress=progress, timings=per_view)
     timings["fusion_meshing"] = time.perf_counter() - t
     out = mesh_path or work / "mesh.ply"
-    write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
-              comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    write_mesh(out, Mesh(mesh.vertices, mesh.triangles, mesh.normals,
+                         ["scanner " + __version__, f"session {session.path.name}, method {method_name}"],
+                         colours=mesh.colours))
     calibration_name = "session" if calibration is session.calibration else calibration.source
     artifact("mesh", lambda: Path(out), enabled=progress, triangles=len(mesh.triangles), calibration=calibration_name)
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
@@ -192,4 +200,4 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     record["calibration"] = calibration_name
     write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
-                          timings, per_view)
+                          timings, per_view, mesh.colours)
