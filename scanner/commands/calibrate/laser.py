@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     import cv2
 
     from calibration.laser_planes import LaserPlaneOptions
-    from scanner.commands.calibrate_camera import expand_images
+    from scanner.commands.calibrate.camera import expand_images
     from scanner.rig_calibration.laser_session import (
         LaserCalibrationOptions,
         calibrate_laser_images,

@@ -1,6 +1,6 @@
 """``scanner calibrate PART ...``: calibrate one part of a rig from images.
 
-Each part is a module ``scanner.commands.calibrate_<part>`` defining ``NAME``,
+Each part is a module ``scanner.commands.calibrate.<part>`` defining ``NAME``,
 ``add_parser(sub)`` and ``run(args)``, listed in ``PARTS``.
 """
 
@@ -16,7 +16,7 @@ PARTS = ["session", "camera", "projector", "turntable", "laser", "stereo"]
 
 
 def _modules() -> dict:
-    return {part: importlib.import_module(f"scanner.commands.calibrate_{part}") for part in PARTS}
+    return {part: importlib.import_module(f"scanner.commands.calibrate.{part}") for part in PARTS}
 
 
 def add_parser(sub) -> argparse.ArgumentParser:

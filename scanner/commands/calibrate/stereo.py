@@ -24,7 +24,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from calibration.boards import parse_board
     from calibration.stereo import StereoOptions, calibrate_stereo, rectify
-    from scanner.commands.calibrate_camera import load_images, print_camera
+    from scanner.commands.calibrate.camera import load_images, print_camera
 
     board = parse_board(args.board)
     result = calibrate_stereo(load_images(args.left), load_images(args.right), board,
