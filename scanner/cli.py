@@ -19,7 +19,8 @@ from calibration.errors import ScannerError
 log = logging.getLogger("scanner")
 
 #: Subcommand modules (in ``scanner.commands``), in the order ``scanner --help`` lists them.
-COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "view", "import_"]
+COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "export", "view",
+            "import_"]
 
 
 class _Parser(argparse.ArgumentParser):

@@ -42,6 +42,7 @@ from calibration.rig_calibration import RigCalibration
 from drivers.registry import open_rig
 from scanner import __version__
 from scanner.demo.calibration import calibrate_sim_rig
+from scanner.demo.colour_evaluation import evaluate_colour
 from scanner.demo.evaluation import evaluate_mesh
 from scanner.demo.report import (
     calibration_report,
@@ -51,8 +52,12 @@ from scanner.demo.report import (
     write_previews,
 )
 from scanner.io.ply import read_ply
-from scanner.methods import method_names
+from scanner.io.removed_frames import KEEP_FRAMES
+from scanner.methods import ScanPlan, get_method, method_names
 from scanner.progress.events import task
+from scanner.rig_calibration.prune import prune_calibration_frames
+from scanner.rig_calibration.session import CalibrationSessionOptions
+from scanner.sessions.prune import prune_session_frames
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
 
@@ -61,6 +66,12 @@ log = logging.getLogger(__name__)
 #: Turntable stops per method when ``views`` is not given (a laser sweep needs many).
 DEFAULT_VIEWS = {"laser": 180}
 STRUCTURED_LIGHT_VIEWS = 16
+#: ``quick``: a first look in well under a minute; stops per method, camera width, calibration plan.
+QUICK_VIEWS = {"laser": 48}
+QUICK_STRUCTURED_LIGHT_VIEWS = 8
+QUICK_CAMERA_WIDTH = 320
+QUICK_CALIBRATION = CalibrationSessionOptions(hand_poses=8, turntable_angles_deg=(-40.0, 0.0, 40.0))
+QUICK_EVALUATION_SAMPLES = 50_000
 
 
 @dataclass(frozen=True)
@@ -94,6 +105,16 @@ class DemoOptions:
         stations, and the turntable's small per-move errors average out within a sector).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
+    quick : bool
+        A first look: a smaller camera (:data:`QUICK_CAMERA_WIDTH`) and fewer stops unless given,
+        a shorter calibration session (8 board poses, 3 on the turntable), no second reconstruction
+        with the true calibration, and fewer samples for the accuracy figures.
+    keep_frames : {"decoded", "all", "none"}
+        What stays on disk of the frames once they are used: ``decoded`` (default) keeps each
+        session's range scans and the frames that colour them and each calibration view's white
+        frame, enough to resume and to reprocess from the range scans; ``all`` every frame (to decode
+        again, with other options); ``none`` no frame (:mod:`scanner.sessions.prune`,
+        :mod:`scanner.rig_calibration.prune`).
     """
 
     out_dir: Path
@@ -109,9 +130,22 @@ class DemoOptions:
     method_options: dict = field(default_factory=dict)
     register: bool | None = None
     true_calibration: bool = False
+    quick: bool = False
+    keep_frames: str = "decoded"
 
     def views_for(self, method: str) -> int:
-        return self.views if self.views is not None else DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
+        if self.views is not None:
+            return self.views
+        if self.quick:
+            return QUICK_VIEWS.get(method, QUICK_STRUCTURED_LIGHT_VIEWS)
+        return DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
+
+    @property
+    def simulated_camera_width(self) -> int | None:
+        """The camera width to simulate (None: the rig's own)."""
+        if self.camera_width is None and self.quick:
+            return QUICK_CAMERA_WIDTH
+        return self.camera_width
 
 
 def _toml(value) -> str:
@@ -140,8 +174,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
         lines.append("[scan.options]")
         lines += [f"{k} = {_toml(v)}" for k, v in options.method_options.items()]
     lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}"]
-    if options.camera_width is not None:
-        lines.append(f"camera_width = {int(options.camera_width)}")
+    if options.simulated_camera_width is not None:
+        lines.append(f"camera_width = {int(options.simulated_camera_width)}")
     if options.object_path is not None:
         lines.append(f"object = {_toml(Path(options.object_path).resolve())}")
     rig_options = _method_rig_options(options, method)
@@ -153,13 +187,14 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
 
 def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None):
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.camera_width, **_method_rig_options(options, method))
+                    camera_width=camera_width or options.simulated_camera_width,
+                    **_method_rig_options(options, method))
 
 
 def _check_settings(out: Path, options: DemoOptions) -> None:
     """Refuse to resume a folder made with other settings (its frames and calibration would be mixed)."""
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
-                if k not in ("out_dir", "progress", "methods", "voxel_m", "register")}
+                if k not in ("out_dir", "progress", "methods", "voxel_m", "register", "keep_frames")}
     path = out / "demo.json"
     if path.exists():
         old = json.loads(path.read_text()).get("settings")
@@ -172,18 +207,29 @@ def _check_settings(out: Path, options: DemoOptions) -> None:
 
 def run_demo(options: DemoOptions) -> dict:
     """Calibrate, scan with each method, reconstruct and evaluate; returns the report (also ``report.json``)."""
+    if options.keep_frames not in KEEP_FRAMES:
+        raise ScannerError(f"keep_frames must be one of {', '.join(KEEP_FRAMES)}, got {options.keep_frames!r}")
     unknown = [m for m in options.methods if m not in method_names()]
     if unknown or not options.methods:
         raise ScannerError(f"unknown method(s) {', '.join(unknown) or '(none given)'}; "
                            f"valid: {', '.join(method_names())}")
     out = Path(options.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_settings(out, options)
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
+    # Building the rig checks the object and every rig option, and the methods their options, before
+    # anything is written: a mistyped option must not leave a demo.json that then refuses the corrected command.
+    rig = _open_sim(options, options.methods[0])
+    if str(options.rig_options.get("object_colour", "")) == "patches" and "camera_colour" not in options.rig_options:
+        log.warning("the simulated camera is monochrome, so the mesh's colours will be grey; add "
+                    "--rig-option camera_colour=true for a colour camera")
+    projector_size = None if rig.projector is None else tuple(rig.projector.resolution)
+    for method in options.methods:
+        get_method(method, options.method_options).stations(ScanPlan.evenly(options.views_for(method)),
+                                                            projector_size=projector_size)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_settings(out, options)
 
     # 1. Calibration: what the scans use. The true calibration is kept for the report only.
-    rig = _open_sim(options, options.methods[0])
     with rig:
         true_calibration = rig.ground_truth.calibration()
         if options.true_calibration:
@@ -193,8 +239,10 @@ def run_demo(options: DemoOptions) -> dict:
             with task("calibration", "calibration session (the simulated operator places the board)",
                       enabled=options.progress):
                 calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,
-                                                reopen=lambda width: _open_sim(options, options.methods[0], width))
+                                                reopen=lambda width: _open_sim(options, options.methods[0], width),
+                                                options=QUICK_CALIBRATION if options.quick else None)
             timings["calibration"] = time.perf_counter() - t
+            prune_calibration_frames(out / "calibration", options.keep_frames)
     calibration.save(out / "calibration.json")
 
     # 2-4. One session per method.
@@ -219,13 +267,14 @@ def run_demo(options: DemoOptions) -> dict:
         "registration": main["registration"],
         "mesh": main["mesh"],
         "accuracy": main["accuracy"],
+        "colour": main["colour"],
         "methods": {m: r for m, r in reports.items()},
         "comparison": [method_row(m, r) for m, r in reports.items()],
     }
     if not options.true_calibration:
-        report["accuracy_true_calibration"] = main["accuracy_true_calibration"]
-        report["calibration"] = calibration_report(calibration, true_calibration, main["accuracy"],
-                                                   main["accuracy_true_calibration"])
+        twin = main.get("accuracy_true_calibration", {})   # not reconstructed by a quick demo
+        report["accuracy_true_calibration"] = twin or None
+        report["calibration"] = calibration_report(calibration, true_calibration, main["accuracy"], twin)
     write_text_atomic(out / "report.json", json.dumps(report, indent=2, default=json_default))
     return report
 
@@ -247,15 +296,24 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     timings["capture"] = time.perf_counter() - t
     register = options.register if options.register is not None else method != "laser"
     recon = default_options(session, voxel_m=options.voxel_m, register_views=register)
+    # A session whose frames were removed (a finished run, resumed) reprocesses from its range scans.
+    stage = "poses" if session.frames_removed else "scans"
     t = time.perf_counter()
-    result = reconstruct_session(session, options=recon, progress=options.progress)
+    result = reconstruct_session(session, options=recon, progress=options.progress, from_stage=stage)
     timings["reconstruct"] = time.perf_counter() - t
     timings.update({f"reconstruct_{k}": v for k, v in result.timings_s.items()})
     truth = read_ply(folder / "ground_truth" / "object_placed.ply")
     t = time.perf_counter()
+    samples = {"samples": QUICK_EVALUATION_SAMPLES} if options.quick else {}
     with task("evaluation", f"accuracy against the ground truth ({method})", enabled=options.progress):
-        accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles)
+        accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles, **samples)
     timings["evaluation"] = time.perf_counter() - t
+    colour = None
+    if result.colours is not None:
+        t = time.perf_counter()
+        colour = evaluate_colour(result.vertices, result.colours, truth.vertices, truth.triangles,
+                                 rig.ground_truth.surface_albedo, max_distance_m=accuracy.threshold_m)
+        timings["colour_evaluation"] = time.perf_counter() - t
     write_previews(folder / "previews", result)
     report = {
         "method": method, "method_options": session.manifest.method_options,
@@ -268,17 +326,21 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
         "points": {"per_scan": [s.count for s in result.scans], "total": int(sum(s.count for s in result.scans))},
         "registration": registration_report(session, result, calibration, true_calibration),
         "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(),
+        "colour": None if colour is None else colour.to_dict(),
     }
-    if calibration is not true_calibration:
+    twin_dir = folder / "true_calibration"
+    if calibration is not true_calibration and not options.quick and (
+            stage == "scans" or (twin_dir / "scans" / "index.json").exists()):
         # Ground truth, for the report only: the same frames reconstructed with the true calibration.
         t = time.perf_counter()
         with task("twin_reconstruction", f"twin reconstruction ({method}): the same frames with the TRUE "
                   f"calibration, for the report's comparison only", enabled=options.progress):
-            twin = reconstruct_session(session, options=recon, progress=options.progress,
-                                       calibration=true_calibration, work_dir=folder / "true_calibration")
+            twin = reconstruct_session(session, options=recon, progress=options.progress, from_stage=stage,
+                                       calibration=true_calibration, work_dir=twin_dir)
             report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
                                                                 truth.triangles).to_dict()
         timings["reconstruct_true_calibration"] = time.perf_counter() - t
     write_text_atomic(folder / "report.json", json.dumps(report, indent=2, default=json_default))
+    prune_session_frames(session, options.keep_frames)
     return report
 

@@ -24,6 +24,15 @@ Signed distances are projective: ``sdf = depth(pixel) - z(voxel)`` along the
 optical axis (positive in front of the surface, i.e. in free space), with the
 depth of the nearest pixel. They are stored divided by the truncation distance,
 in [-1, 1], as Open3D's extraction expects.
+
+Colour (``colour=True``) is a four-channel attribute blended exactly as the
+distance is, with the same weights: each updated voxel averages ``(r, g, b, 1)``
+of its pixel's colour (``RangeScan.colour``) when the voxel lies within the
+truncation band and the pixel has a colour, and ``(0, 0, 0, 0)`` otherwise. The
+fourth channel is then the weighted share of the voxel's views that gave it a
+colour, and ``rgb / share`` the weighted mean colour of those views alone
+(pixels may have a distance and no colour, e.g. clipped in the white frame).
+:meth:`TsdfVolume.colour_at` interpolates it trilinearly at the mesh's vertices.
 """
 
 from __future__ import annotations
@@ -53,6 +62,19 @@ def _transform(a_from_b: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.stack([p[0] * r[i, 0] + p[1] * r[i, 1] + p[2] * r[i, 2] + t[i] for i in range(3)], axis=1)
 
 
+def _colour_rows(scan: RangeScan, pixels: np.ndarray, in_band: np.ndarray) -> np.ndarray:
+    """(N, 4) float32 rows ``(r, g, b, 1)`` of the scan's colour at flat ``pixels`` where known and
+    ``in_band``, else zeros."""
+    rows = np.zeros((len(pixels), 4), np.float32)
+    if scan.colour is None:
+        return rows
+    colour = scan.colour.reshape(-1, 3)[pixels]
+    known = in_band & np.isfinite(colour).all(axis=1)
+    rows[known, :3] = colour[known]
+    rows[known, 3] = 1.0
+    return rows
+
+
 class TsdfVolume:
     """A sparse TSDF volume in the turntable frame, fused from range scans.
 
@@ -69,6 +91,8 @@ class TsdfVolume:
     block_count : int
         Initial number of 8x8x8-voxel blocks to reserve; the hash map grows as
         needed, at the cost of a rehash.
+    colour : bool
+        Also fuse the scans' colours (twice the memory of distances alone).
 
     Notes
     -----
@@ -77,7 +101,7 @@ class TsdfVolume:
     """
 
     def __init__(self, *, voxel_m: float, truncation_m: float | None = None, max_weight: float = 100.0,
-                 block_count: int = 20_000) -> None:
+                 block_count: int = 20_000, colour: bool = False) -> None:
         if voxel_m <= 0:
             raise ValueError(f"voxel_m must be positive, got {voxel_m}")
         self.voxel_m = float(voxel_m)
@@ -87,9 +111,13 @@ class TsdfVolume:
         self.max_weight = float(max_weight)
         self._block_m = self.voxel_m * _BLOCK_RESOLUTION
         self._device = o3d.core.Device("CPU:0")
+        self.colour = bool(colour)
+        names, channels = ("tsdf", "weight"), (1, 1)
+        if self.colour:     # not "color": Open3D would interpolate that one itself, as if it were plain RGB
+            names, channels = names + ("colour",), channels + (4,)
         self._vbg = o3d.t.geometry.VoxelBlockGrid(
-            attr_names=("tsdf", "weight"), attr_dtypes=(o3d.core.float32, o3d.core.float32),
-            attr_channels=((1), (1)), voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
+            attr_names=names, attr_dtypes=(o3d.core.float32,) * len(names),
+            attr_channels=channels, voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
             block_count=int(block_count), device=self._device)
         self.views_integrated = 0
 
@@ -189,10 +217,50 @@ class TsdfVolume:
             weight[fresh_voxels] = 0.0
         w_old = weight[idx]
         w_new = w_old + c
+        if self.colour:
+            in_band = sdf[update] <= self.truncation_m
+            self._blend_colour(idx, _colour_rows(scan, flat[update], in_band), w_old, w_new, c, fresh)
         tsdf[idx] = (tsdf[idx] * w_old + d * c) / w_new
         weight[idx] = np.minimum(w_new, self.max_weight)
         self.views_integrated += 1
         return int(idx.size)
+
+    def _blend_colour(self, idx: np.ndarray, rows: np.ndarray, w_old: np.ndarray, w_new: np.ndarray,
+                      c: np.ndarray, fresh: np.ndarray) -> None:
+        """The colour attribute's running average, with the distance's weights (see the module docstring)."""
+        colour = self._vbg.attribute("colour").numpy().reshape(-1, 4)
+        if fresh.size:
+            colour[(fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()] = 0.0
+        colour[idx] = (colour[idx] * w_old[:, None] + rows * c[:, None]) / w_new[:, None]
+
+    def colour_at(self, points: np.ndarray) -> np.ndarray:
+        """Fused colour at turntable-frame ``points`` (N, 3), trilinear over the voxels that have one.
+
+        Returns (N, 3) float64, NaN where no neighbouring voxel has a colour (or without ``colour=True``).
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) / self.voxel_m
+        out = np.full((len(p), 3), np.nan)
+        if not self.colour or len(p) == 0 or self.block_count == 0:
+            return out
+        colour = self._vbg.attribute("colour").numpy().reshape(-1, 4)
+        base = np.floor(p).astype(np.int64)
+        frac = p - base
+        total = np.zeros((len(p), 4))
+        hashmap = self._vbg.hashmap()
+        for corner in np.ndindex(2, 2, 2):
+            voxel = base + corner
+            block = np.floor_divide(voxel, _BLOCK_RESOLUTION)
+            local = voxel - block * _BLOCK_RESOLUTION
+            buf, found = hashmap.find(o3d.core.Tensor(block.astype(np.int32), device=self._device))
+            found = found.numpy().astype(bool)
+            flat = (buf.numpy().astype(np.int64) * _BLOCK_RESOLUTION**3 + local[:, 0]
+                    + _BLOCK_RESOLUTION * local[:, 1] + _BLOCK_RESOLUTION**2 * local[:, 2])
+            flat = np.where(found, flat, 0)
+            tri = np.prod(np.where(np.array(corner) == 1, frac, 1.0 - frac), axis=1)
+            total += np.where(found, tri, 0.0)[:, None] * colour[flat]
+        have = total[:, 3] > 1e-4        # some weight of coloured views nearby
+        out[have] = total[have, :3] / total[have, 3:]
+        return out
 
     def extract_mesh(self, *, weight_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
         """Marching-cubes mesh of the zero level set.
@@ -209,9 +277,19 @@ class TsdfVolume:
             Turntable frame, metres.
         triangles : (T, 3) int64
         """
+        empty = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         if self.block_count == 0:
-            return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-        mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+            return empty
+        active = self._vbg.hashmap().active_buf_indices().numpy().astype(np.int64)
+        weight = self._vbg.attribute("weight").numpy().reshape(-1, _BLOCK_RESOLUTION**3)[active]
+        if not (weight >= weight_threshold).any():
+            return empty    # Open3D 0.20 fails on a volume with nothing to mesh instead of returning nothing
+        try:
+            mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+        except RuntimeError as e:
+            if "has shape {0}" not in str(e):
+                raise
+            return empty    # weights, but no zero crossing: Open3D 0.20 fails the same way
         if "positions" not in mesh.vertex or mesh.vertex.positions.shape[0] == 0:
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         vertices = mesh.vertex.positions.numpy().astype(np.float64)

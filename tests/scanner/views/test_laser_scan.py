@@ -66,7 +66,7 @@ def test_sector_scan_of_a_plane_is_exact_and_organised():
 def test_sectors_and_method_stations():
     assert [sector_of(a, 16) for a in (0.0, 22.4, 22.6, 359.9, -0.1)] == [0, 0, 1, 15, 15]
     method = get_method("laser", {"lasers": "2"})
-    stations = method.stations(ScanPlan.evenly(4), projector_size=None)
+    stations = method.stations(ScanPlan.evenly(48), projector_size=None)
     assert [f.name for f in stations[0].frames] == ["off", "laser0", "laser1"]
     assert [f.lasers for f in stations[0].frames] == [(), (True, False), (False, True)]
     assert method.needs().lasers == 2 and not method.needs().projector
@@ -81,11 +81,18 @@ def test_overlapping_sectors_and_stations_without_a_laser_off_frame():
     counts = np.bincount(np.concatenate([sectors_of(a, 16, 1.0) for a in np.arange(320) * 1.125]))
     assert np.all(counts == 60)                                  # three sectors' worth of stations each
     method = get_method("laser", {"lasers": "1", "off_frame": "false", "channel": "1", "overlap": "1"})
-    stations = method.stations(ScanPlan.evenly(4), projector_size=None)
+    stations = method.stations(ScanPlan.evenly(48), projector_size=None)
     assert [f.name for f in stations[0].frames] == ["laser0"]
     assert method.options.scan_options().overlap == 1.0 and method.options.channel == 1
     with pytest.raises(ScannerError, match="channel"):
         get_method("laser", {"channel": "3"})
+
+
+def test_a_sweep_too_sparse_for_its_sectors_is_refused_before_capture():
+    """'scanner demo --method laser --views 8' used to end in an Open3D traceback in fusion."""
+    with pytest.raises(ScannerError, match="8 turntable stops is too sparse.*at least 48"):
+        get_method("laser").stations(ScanPlan.evenly(8), projector_size=None)
+    assert len(get_method("laser", {"sectors": "4"}).stations(ScanPlan.evenly(12), projector_size=None)) == 12
 
 
 @pytest.mark.slow
