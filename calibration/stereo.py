@@ -104,6 +104,36 @@ class Rectification:
     vertical_disparity_rms_px: float | None
     vertical_disparity_max_px: float | None
 
+    @property
+    def focal_px(self) -> float:
+        """Focal length of both rectified cameras (pixels)."""
+        return float(self.P1[0, 0])
+
+    @property
+    def baseline_m(self) -> float:
+        """Distance between the two camera centres (the units of the calibration's translation)."""
+        return float(abs(self.P2[0, 3] / self.P2[0, 0]))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(width, height)`` of the rectified images."""
+        return (int(self.left_maps[0].shape[1]), int(self.left_maps[0].shape[0]))
+
+    def rectified_camera(self) -> CameraModel:
+        """The rectified left camera: the intrinsics of ``P1``, no distortion."""
+        w, h = self.size
+        return CameraModel(w, h, np.array(self.P1[:3, :3], dtype=float), np.zeros(5))
+
+    def camera_from_rectified(self) -> np.ndarray:
+        """(4, 4) rectified left camera frame to the (unrectified) left camera frame."""
+        return make_transform(np.asarray(self.R1, dtype=float).T, np.zeros(3))
+
+    def remap(self, left: np.ndarray, right: np.ndarray, *, interpolation: int = cv2.INTER_LINEAR
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """The rectified images of a raw pair."""
+        return (cv2.remap(left, *self.left_maps, interpolation),
+                cv2.remap(right, *self.right_maps, interpolation))
+
 
 def _match(left: Sequence[tuple[str, np.ndarray]], right: Sequence[tuple[str, np.ndarray]]):
     lnames = [PurePath(n).name for n, _ in left]
@@ -183,20 +213,33 @@ def calibrate_stereo(left_images: Sequence[tuple[str, np.ndarray]], right_images
                         np.asarray(f), float(rms), per, pairs, corners)
 
 
-def rectify(result: StereoResult, *, alpha: float = 0.0) -> Rectification:
-    """Rectification of a calibrated pair and its remaining vertical disparity on the calibration corners."""
-    lc, rc = result.left_camera, result.right_camera
-    size = (lc.width, lc.height)
-    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(lc.K, lc.dist, rc.K, rc.dist, size, result.R, result.T.reshape(3, 1),
-                                                flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha)
-    lm = cv2.initUndistortRectifyMap(lc.K, lc.dist, r1, p1, size, cv2.CV_32FC1)
-    rm = cv2.initUndistortRectifyMap(rc.K, rc.dist, r2, p2, (rc.width, rc.height), cv2.CV_32FC1)
+def rectify_pair(left: CameraModel, pair: StereoPair, *, alpha: float = 0.0,
+                 corners: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> Rectification:
+    """Rectification of the camera ``left`` and the second camera of ``pair`` (e.g. from a rig
+    calibration file), and the vertical disparity left on ``corners`` (pixel pairs), if given.
+
+    Both rectified images have the left camera's size; disparities are ``x_left - x_right``
+    (``CALIB_ZERO_DISPARITY``: both rectified cameras share their principal point).
+    """
+    rc = pair.right
+    size = (left.width, left.height)
+    r = np.asarray(pair.right_from_camera, dtype=float)
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(left.K, left.dist, rc.K, rc.dist, size, r[:3, :3],
+                                                r[:3, 3].reshape(3, 1), flags=cv2.CALIB_ZERO_DISPARITY,
+                                                alpha=alpha)
+    lm = cv2.initUndistortRectifyMap(left.K, left.dist, r1, p1, size, cv2.CV_32FC1)
+    rm = cv2.initUndistortRectifyMap(rc.K, rc.dist, r2, p2, size, cv2.CV_32FC1)
     dy = []
-    for pl, pr in result.corners.values():
-        ul = cv2.undistortPoints(pl.reshape(-1, 1, 2), lc.K, lc.dist, R=r1, P=p1).reshape(-1, 2)
-        ur = cv2.undistortPoints(pr.reshape(-1, 1, 2), rc.K, rc.dist, R=r2, P=p2).reshape(-1, 2)
-        dy.append(ul[:, 1] - ur[:, 1])
+    for pl, pr in corners:
+        ul = cv2.undistortPoints(np.asarray(pl, np.float64).reshape(-1, 1, 2), left.K, left.dist, R=r1, P=p1)
+        ur = cv2.undistortPoints(np.asarray(pr, np.float64).reshape(-1, 1, 2), rc.K, rc.dist, R=r2, P=p2)
+        dy.append(ul.reshape(-1, 2)[:, 1] - ur.reshape(-1, 2)[:, 1])
     d = np.concatenate(dy) if dy else np.zeros(0)
     return Rectification(r1, r2, p1, p2, q, lm, rm,
                          float(np.sqrt(np.mean(d ** 2))) if d.size else None,
                          float(np.max(np.abs(d))) if d.size else None)
+
+
+def rectify(result: StereoResult, *, alpha: float = 0.0) -> Rectification:
+    """Rectification of a calibrated pair and its remaining vertical disparity on the calibration corners."""
+    return rectify_pair(result.left_camera, result.stereo_pair(), alpha=alpha, corners=list(result.corners.values()))

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import open3d as o3d
 
 from calibration import frames
 from calibration.camera_model import CameraModel
@@ -41,6 +40,8 @@ def mask_image(mask: np.ndarray) -> np.ndarray:
 def render_mesh(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 800, height: int = 800,
                 elevation_deg: float = 25.0, azimuth_deg: float = -60.0) -> np.ndarray:
     """A grey Lambert-shaded render of a mesh (turntable frame, z up) by ray casting; no display needed."""
+    import open3d as o3d          # here, not at the top: the other previews must not pay its import
+
     img = np.full((height, width), 30, np.uint8)
     if len(triangles) == 0:
         return img
@@ -65,3 +66,32 @@ def render_mesh(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 800
     shade = np.abs(np.einsum("ij,ij->i", n, light))
     val = np.where(np.isfinite(t), 40 + 200 * shade, 30)
     return val.reshape(height, width).astype(np.uint8)
+
+
+def with_colour_bar(image: np.ndarray, vmin: float, vmax: float, *, label: str = "", ticks: int = 5) -> np.ndarray:
+    """``image`` (RGB, turbo-coloured from ``vmin`` to ``vmax``) with a labelled colour bar beside it."""
+    h = image.shape[0]
+    bar_w, text_w = max(12, h // 25), 70
+    ramp = np.linspace(1.0, 0.0, h)[:, None].repeat(bar_w, axis=1)
+    bar = colour_map(ramp, np.ones(ramp.shape, bool), vmin=0.0, vmax=1.0)
+    panel = np.full((h, bar_w + text_w, 3), 255, np.uint8)
+    panel[:, :bar_w] = bar
+    scale = max(0.35, min(0.6, h / 900))
+    for i in range(ticks):
+        frac = i / max(ticks - 1, 1)
+        y = int(round((1 - frac) * (h - 1)))
+        y_text = min(max(y + 4, 12), h - 3)
+        cv2.line(panel, (bar_w, y), (bar_w + 4, y), (0, 0, 0), 1)
+        cv2.putText(panel, f"{vmin + frac * (vmax - vmin):.4g}", (bar_w + 6, y_text), cv2.FONT_HERSHEY_SIMPLEX,
+                    scale, (0, 0, 0), 1, cv2.LINE_AA)
+    if label:
+        cv2.putText(panel, label, (bar_w + 6, h // 2), cv2.FONT_HERSHEY_SIMPLEX, scale, (80, 80, 80), 1, cv2.LINE_AA)
+    gap = np.full((h, 6, 3), 255, np.uint8)
+    return np.hstack([image, gap, panel])
+
+
+def disparity_preview(disparity: np.ndarray, min_disp: float, max_disp: float) -> np.ndarray:
+    """An RGB preview of a disparity map (turbo colours, black where unknown) with a colour bar in pixels."""
+    valid = np.isfinite(disparity)
+    image = colour_map(disparity, valid, vmin=float(min_disp), vmax=float(max_disp))
+    return with_colour_bar(image, float(min_disp), float(max_disp), label="px")

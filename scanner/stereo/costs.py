@@ -1,6 +1,6 @@
-"""Matching costs of a rectified pair, as cost volumes of shape (H, W, D).
+"""Matching costs of a rectified pair, as cost volumes of shape (D, H, W).
 
-``cost[y, x, k]`` is the cost of matching left pixel ``(y, x)`` with right pixel
+``cost[k, y, x]`` is the cost of matching left pixel ``(y, x)`` with right pixel
 ``(y, x - (min_disp + k))``; where that pixel is outside the right image its
 column is clamped to the border (the cost of a border match, rather than an
 arbitrary constant that would bias the winner). Lower is better for every cost,
@@ -18,6 +18,10 @@ Costs:
   it; invariant to any monotonic change of brightness, robust at depth edges;
 * ``census+grad``: census plus a truncated absolute difference of horizontal
   gradients, for the fine localisation that census alone lacks.
+
+Volumes are level-major, (D, H, W): every operation of the matchers along the disparity
+axis (neighbouring levels, the minimum over levels) then runs over contiguous image planes,
+several times faster in numpy than along a short last axis.
 
 Everything is whole-array numpy (one pass per census bit and per disparity
 level; ``numpy.bitwise_count`` for the Hamming distances): a JIT compiler
@@ -77,11 +81,11 @@ def _volume(left_term, right_term, combine, shape, levels, min_disp, dtype):
             out[k, :, :x0] = combine(left_term[:, :x0], right_term[:, :1])
         if x1 < w:       # right column would be >= w: clamp to the last column
             out[k, :, x1:] = combine(left_term[:, x1:], right_term[:, -1:])
-    return np.ascontiguousarray(out.transpose(1, 2, 0))
+    return out
 
 
 def hamming_volume(left: np.ndarray, right: np.ndarray, min_disp: int, levels: int) -> np.ndarray:
-    """(H, W, D) uint8 Hamming distances between left and right census signatures."""
+    """(D, H, W) uint8 Hamming distances between left and right census signatures."""
     return _volume(left, right, lambda a, b: np.bitwise_count(a ^ b), left.shape, levels, min_disp, np.uint8)
 
 
@@ -94,7 +98,7 @@ def horizontal_gradient(image: np.ndarray) -> np.ndarray:
 def census_grad_volume(left: np.ndarray, right: np.ndarray, min_disp: int, levels: int, *,
                        window: tuple[int, int] = (7, 9), grad_weight: float = 0.25,
                        grad_truncate: float = 16.0) -> np.ndarray:
-    """(H, W, D) uint8: census Hamming distance + ``grad_weight`` x min(|gradient difference|, ``grad_truncate``)."""
+    """(D, H, W) uint8: census Hamming distance + ``grad_weight`` x min(|gradient difference|, ``grad_truncate``)."""
     cl, cr = census_transform(left, window), census_transform(right, window)
     gl, gr = horizontal_gradient(left), horizontal_gradient(right)
     scale = np.float32(grad_weight)
@@ -119,27 +123,28 @@ class _Pair:
 
 
 def box_sum(volume: np.ndarray, half_h: int, half_w: int) -> np.ndarray:
-    """Sum of ``volume`` (H, W[, D]) over a (2 half_h + 1) x (2 half_w + 1) window (edge-clamped)."""
+    """Sum of ``volume`` ([D,] H, W) over a (2 half_h + 1) x (2 half_w + 1) window of its last two axes
+    (edge-clamped)."""
     v = volume.astype(np.float64)
-    pad = ((half_h, half_h), (half_w, half_w)) + ((0, 0),) * (v.ndim - 2)
+    pad = ((0, 0),) * (v.ndim - 2) + ((half_h, half_h), (half_w, half_w))
     p = np.pad(v, pad, mode="edge")
-    ii = np.zeros((p.shape[0] + 1, p.shape[1] + 1) + p.shape[2:], np.float64)
-    ii[1:, 1:] = p.cumsum(0).cumsum(1)
-    h, w = v.shape[:2]
+    ii = np.zeros(p.shape[:-2] + (p.shape[-2] + 1, p.shape[-1] + 1), np.float64)
+    ii[..., 1:, 1:] = p.cumsum(-2).cumsum(-1)
+    h, w = v.shape[-2:]
     a, b = 2 * half_h + 1, 2 * half_w + 1
-    return (ii[a:a + h, b:b + w] - ii[:h, b:b + w] - ii[a:a + h, :w] + ii[:h, :w]).astype(np.float32)
+    return (ii[..., a:a + h, b:b + w] - ii[..., :h, b:b + w] - ii[..., a:a + h, :w] + ii[..., :h, :w]).astype(np.float32)
 
 
 def shifted_right(right: np.ndarray, min_disp: int, levels: int) -> np.ndarray:
-    """(H, W, D): ``out[y, x, k] = right[y, clamp(x - min_disp - k)]``."""
+    """(D, H, W): ``out[k, y, x] = right[y, clamp(x - min_disp - k)]``."""
     w = right.shape[1]
-    cols = np.clip(np.arange(w)[:, None] - min_disp - np.arange(levels)[None, :], 0, w - 1)
-    return right[:, cols]
+    cols = np.clip(np.arange(w)[None, :] - min_disp - np.arange(levels)[:, None], 0, w - 1)
+    return np.ascontiguousarray(right[:, cols].transpose(1, 0, 2))
 
 
 def cost_volume(left: np.ndarray, right: np.ndarray, *, cost: str, min_disp: int, levels: int,
                 window: tuple[int, int] = (5, 5), census_window: tuple[int, int] = (7, 9)) -> np.ndarray:
-    """The (H, W, D) cost volume of grey float32 images ``left``, ``right``.
+    """The (D, H, W) cost volume of grey float32 images ``left``, ``right``.
 
     ``window`` (height, width, odd) is the aggregation window of ``sad``, ``ssd``, ``ncc`` and
     ``census`` when used for block matching (see :func:`aggregate_window`); ``census_window``
@@ -159,14 +164,14 @@ def cost_volume(left: np.ndarray, right: np.ndarray, *, cost: str, min_disp: int
     hh, hw = wh // 2, ww // 2
     rs = shifted_right(right, min_disp, levels)
     if cost == "sad":
-        return box_sum(np.abs(left[..., None] - rs), hh, hw)
+        return box_sum(np.abs(left[None] - rs), hh, hw)
     if cost == "ssd":
-        return box_sum(np.square(left[..., None] - rs), hh, hw)
+        return box_sum(np.square(left[None] - rs), hh, hw)
     n = float(wh * ww)
     ml = box_sum(left, hh, hw) / n
     vl = np.maximum(box_sum(left * left, hh, hw) / n - ml * ml, 0.0)
     mr = box_sum(rs, hh, hw) / n
     vr = np.maximum(box_sum(rs * rs, hh, hw) / n - mr * mr, 0.0)
-    cov = box_sum(left[..., None] * rs, hh, hw) / n - ml[..., None] * mr
-    denom = np.sqrt(vl[..., None] * vr) + 1e-3
+    cov = box_sum(left[None] * rs, hh, hw) / n - ml[None] * mr
+    denom = np.sqrt(vl[None] * vr) + 1e-3
     return (1.0 - cov / denom).astype(np.float32)

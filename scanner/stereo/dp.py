@@ -52,9 +52,10 @@ class DPOptions:
 
 
 def scanline_dp(cost: np.ndarray, occlusion: float) -> np.ndarray:
-    """The optimal monotone matching of every row of an (H, W, D) cost volume: (H, W) level indices,
+    """The optimal monotone matching of every row of a (D, H, W) cost volume: (H, W) level indices,
     -1 where the left pixel is left unmatched."""
-    h, w, levels = cost.shape
+    levels, h, w = cost.shape
+    cost = np.ascontiguousarray(cost.transpose(2, 1, 0))        # (W, H, D): one column of every row
     occ = np.float32(occlusion)
     ramp = occ * np.arange(levels, dtype=np.float32)
     v = np.zeros((h, levels), np.float32)                       # free start: any alignment
@@ -62,7 +63,7 @@ def scanline_dp(cost: np.ndarray, occlusion: float) -> np.ndarray:
     from_right = np.empty((w, h, levels), bool)                 # state reached from (i, d + 1)
     inf = np.float32(np.inf)
     for i in range(1, w + 1):
-        match = v + cost[:, i - 1, :]
+        match = v + cost[i - 1]
         occluded = np.empty_like(v)
         occluded[:, 0] = inf
         occluded[:, 1:] = v[:, :-1] + occ
@@ -111,7 +112,7 @@ def match(left, right, *, min_disp: int = 0, max_disp: int = 64, options: DPOpti
     t = time.perf_counter()
     k = scanline_dp(cost, options.occlusion)
     disp = np.where(k >= 0, k + min_disp, np.nan).astype(np.float32)
-    conf_cost = np.take_along_axis(cost, np.maximum(k, 0)[..., None], axis=2)[..., 0]
+    conf_cost = np.take_along_axis(cost, np.maximum(k, 0)[None], axis=0)[0]
     confidence = np.where(k >= 0, np.clip(1.0 - 2.0 * conf_cost, 0.0, 1.0), 0.0).astype(np.float32)
     why = np.where(k >= 0, 0, refine.OCCLUDED).astype(np.uint8)
     if options.lr_max_diff >= 0:

@@ -122,7 +122,7 @@ def _label(a, b, min_disp, levels, options):
     p, q = _pairs(h, w)
     diff = np.abs(a.ravel()[p] - a.ravel()[q])
     weights = np.where(diff > options.edge_threshold, options.smoothness / options.edge_factor, options.smoothness)
-    labels, history = expansion(data.reshape(-1, levels), weights, p, q, truncation=options.truncation,
+    labels, history = expansion(data.reshape(levels, -1).T, weights, p, q, truncation=options.truncation,
                                 sweeps=options.sweeps)
     return labels.reshape(h, w), data, history
 
@@ -154,7 +154,7 @@ def match(left, right, *, min_disp: int = 0, max_disp: int = 64,
 def _around(data: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """The data cost with every level except the chosen label and its neighbours made large, so that the
     sub-pixel fit happens around the graph-cut label."""
-    levels = data.shape[2]
-    k = np.arange(levels)[None, None, :]
-    far = np.abs(k - labels[..., None]) > 1
+    levels = data.shape[0]
+    k = np.arange(levels)[:, None, None]
+    far = np.abs(k - labels[None]) > 1
     return np.where(far, np.float32(1e6), data)

@@ -20,7 +20,7 @@ SUBPIXEL = ("none", "parabola", "equiangular")
 
 def winners(cost: np.ndarray, min_disp: int, *, subpixel: str = "parabola",
             exclusion: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per pixel of an (H, W, D) cost volume: the disparity of the lowest cost (sub-pixel), the lowest
+    """Per pixel of a (D, H, W) cost volume: the disparity of the lowest cost (sub-pixel), the lowest
     cost, and the lowest cost more than ``exclusion`` levels away from it (the runner-up).
 
     ``subpixel``: a parabola or an equiangular (symmetric V, better for census costs whose
@@ -29,34 +29,34 @@ def winners(cost: np.ndarray, min_disp: int, *, subpixel: str = "parabola",
     """
     if subpixel not in SUBPIXEL:
         raise ValueError(f"subpixel must be one of {SUBPIXEL}, got {subpixel!r}")
-    levels = cost.shape[2]
-    k0 = np.argmin(cost, axis=2)
-    kk = k0[..., None]
-    best = np.take_along_axis(cost, kk, axis=2)[..., 0].astype(np.float32)
+    levels = cost.shape[0]
+    k0 = np.argmin(cost, axis=0)
+    kk = k0[None]
+    best = np.take_along_axis(cost, kk, axis=0)[0].astype(np.float32)
     disp = (k0 + min_disp).astype(np.float32)
-    around = np.clip(kk + np.arange(-exclusion, exclusion + 1), 0, levels - 1)
-    saved = np.take_along_axis(cost, around, axis=2)
+    around = np.clip(kk + np.arange(-exclusion, exclusion + 1)[:, None, None], 0, levels - 1)
+    saved = np.take_along_axis(cost, around, axis=0)
     if subpixel != "none" and levels >= 3:
         inner = (k0 > 0) & (k0 < levels - 1)
-        cm = saved[..., exclusion - 1].astype(np.float32)
-        cp = saved[..., exclusion + 1].astype(np.float32)
+        cm = saved[exclusion - 1].astype(np.float32)
+        cp = saved[exclusion + 1].astype(np.float32)
         den = cm - 2.0 * best + cp if subpixel == "parabola" else np.maximum(cm - best, cp - best)
         with np.errstate(divide="ignore", invalid="ignore"):
             off = np.where(inner & (den > 0), 0.5 * (cm - cp) / np.where(den > 0, den, 1.0), 0.0)
         disp += np.clip(off, -0.5, 0.5).astype(np.float32)
     # The runner-up: hide the minimum's neighbourhood, take the minimum, put the values back.
     big = np.iinfo(cost.dtype).max if np.issubdtype(cost.dtype, np.integer) else np.inf
-    np.put_along_axis(cost, around, big, axis=2)
-    second = cost.min(axis=2).astype(np.float32)
-    np.put_along_axis(cost, around, saved, axis=2)
+    np.put_along_axis(cost, around, big, axis=0)
+    second = cost.min(axis=0).astype(np.float32)
+    np.put_along_axis(cost, around, saved, axis=0)
     return disp, best, second
 
 
 def right_disparities(cost: np.ndarray, min_disp: int) -> np.ndarray:
     """Whole-pixel disparities of the right view from the left cost volume (Hirschmüller 2008):
-    right pixel ``xr`` takes the level ``k`` minimising ``cost[y, xr + min_disp + k, k]``; NaN where
+    right pixel ``xr`` takes the level ``k`` minimising ``cost[k, y, xr + min_disp + k]``; NaN where
     no level lands inside the left image."""
-    h, w, levels = cost.shape
+    levels, h, w = cost.shape
     big = np.iinfo(cost.dtype).max if np.issubdtype(cost.dtype, np.integer) else np.inf
     best = np.full((h, w), big, cost.dtype)
     arg = np.full((h, w), -1, np.int32)
@@ -65,10 +65,10 @@ def right_disparities(cost: np.ndarray, min_disp: int) -> np.ndarray:
         a, b = max(0, -d), min(w, w - d)          # right columns whose left match x = xr + d is inside
         if b <= a:
             continue
-        c = cost[:, a + d:b + d, k]
+        c = cost[k, :, a + d:b + d]
         better = c < best[:, a:b]
-        best[:, a:b][better] = c[better]
-        arg[:, a:b][better] = k
+        np.copyto(best[:, a:b], c, where=better)
+        np.copyto(arg[:, a:b], k, where=better)
     out = (arg + min_disp).astype(np.float32)
     out[arg < 0] = np.nan
     return out
@@ -204,7 +204,7 @@ def median_known(disp: np.ndarray, size: int) -> np.ndarray:
 def finish(cost: np.ndarray, *, min_disp: int, max_disp: int, subpixel: str = "parabola",
            lr_max_diff: float = 1.0, uniqueness: float = 0.0, speckle_size: int = 0, speckle_diff: float = 1.0,
            fill: bool = False, median: int = 0, timings: dict | None = None) -> DisparityMap:
-    """A disparity map from a (H, W, D) cost volume (lower is better): winners with sub-pixel
+    """A disparity map from a (D, H, W) cost volume (lower is better): winners with sub-pixel
     refinement, uniqueness and left-right checks, median, speckle removal, the confidence
     (distinctiveness, 0 where rejected) and, with ``fill``, the holes interpolated."""
     timings = {} if timings is None else timings
