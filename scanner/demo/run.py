@@ -59,6 +59,8 @@ log = logging.getLogger(__name__)
 
 #: Turntable stops per method when ``views`` is not given (a laser sweep needs many).
 DEFAULT_VIEWS = {"laser": 180}
+#: Methods that use the simulated rig's second camera (calibrated as a stereo pair).
+STEREO_METHODS = ("active-stereo", "sl-stereo")
 STRUCTURED_LIGHT_VIEWS = 16
 
 
@@ -125,6 +127,8 @@ def _method_rig_options(options: DemoOptions, method: str) -> dict:
     rig_options = dict(options.rig_options)
     if method == "colour":
         rig_options.setdefault("camera_colour", True)      # one-shot colour stripes need a colour camera
+    if method in STEREO_METHODS:
+        rig_options.setdefault("stereo", True)             # the second camera
     return rig_options
 
 
@@ -134,6 +138,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
     lines += [f'name = "simulated turntable rig ({method})"',
               "[camera]", 'backend = "sim"', "[turntable]", 'backend = "sim"']
     lines += ["[laser]", 'backend = "sim"'] if method == "laser" else ["[projector]", 'backend = "sim"']
+    if method in STEREO_METHODS:
+        lines += ["[right_camera]", 'backend = "sim"']
     lines += ["[scan]", f"method = {_toml(method)}", f"views = {options.views_for(method)}"]
     if options.method_options:
         lines.append("[scan.options]")
@@ -150,9 +156,12 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
     return "\n".join(lines) + "\n"
 
 
-def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None):
+def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None, *, stereo: bool = False):
+    rig_options = _method_rig_options(options, method)
+    if stereo:
+        rig_options.setdefault("stereo", True)
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.camera_width, **_method_rig_options(options, method))
+                    camera_width=camera_width or options.camera_width, **rig_options)
 
 
 def _check_settings(out: Path, options: DemoOptions) -> None:
@@ -182,7 +191,8 @@ def run_demo(options: DemoOptions) -> dict:
     timings: dict[str, float] = {}
 
     # 1. Calibration: what the scans use. The true calibration is kept for the report only.
-    rig = _open_sim(options, options.methods[0])
+    stereo = any(m in STEREO_METHODS for m in options.methods)
+    rig = _open_sim(options, options.methods[0], stereo=stereo)
     with rig:
         true_calibration = rig.ground_truth.calibration()
         if options.true_calibration:
@@ -190,7 +200,9 @@ def run_demo(options: DemoOptions) -> dict:
         else:
             t = time.perf_counter()
             calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,
-                                            reopen=lambda width: _open_sim(options, options.methods[0], width))
+                                            stereo=stereo,
+                                            reopen=lambda width: _open_sim(options, options.methods[0], width,
+                                                                           stereo=stereo))
             timings["calibration"] = time.perf_counter() - t
     calibration.save(out / "calibration.json")
 

@@ -29,6 +29,8 @@ METHODS: dict[str, str] = {
     "laser": "scanner.methods.laser:LaserLineMethod",
     "colour": "scanner.methods.colour:ColourStripeMethod",
     "phase": "scanner.methods.phase:PhaseShiftMethod",
+    "active-stereo": "scanner.methods.active_stereo:ActiveStereoMethod",
+    "sl-stereo": "scanner.methods.sl_stereo:StructuredLightStereoMethod",
 }
 
 

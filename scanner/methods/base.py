@@ -48,12 +48,16 @@ class FrameSpec:
         Laser ``i`` on when ``lasers[i]``; lasers beyond the tuple are off.
     exposure_s : float or None
         Exposure for this frame; None: the camera's configured exposure.
+    camera : str
+        Which camera takes it: ``"camera"`` (the main one) or a name of ``Rig.cameras``
+        (e.g. ``"right"``, the second camera of a stereo pair).
     """
 
     name: str
     pattern: str | None = None
     lasers: tuple[bool, ...] = ()
     exposure_s: float | None = None
+    camera: str = "camera"
 
 
 @dataclass(frozen=True)
@@ -141,11 +145,12 @@ class MethodScan:
 
 @dataclass(frozen=True)
 class DeviceNeeds:
-    """The devices a method uses besides the camera."""
+    """The devices a method uses besides the camera (``cameras``: names of further cameras)."""
 
     projector: bool = False
     lasers: int = 0
     turntable: bool = True
+    cameras: tuple[str, ...] = ()
 
 
 class ScanMethod(ABC):

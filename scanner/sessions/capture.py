@@ -116,8 +116,9 @@ class _Capturer:
         self.settle = policy.settle_frames if policy.settle_frames is not None \
             else int(cal.projector_latency_frames or 0)
         self.run = time.strftime("%Y%m%dT%H%M%S") + "-" + uuid.uuid4().hex[:6]
-        self.last: Frame | None = None
+        self.last: dict[str, Frame] = {}        # per camera: the newest frame seen
         self.state: tuple | None = None
+        self.seen: dict[str, tuple] = {}         # per camera: the state of its last frame
         self.images: dict[str, np.ndarray] = {}
 
     # --- fault handling --------------------------------------------------------------------------
@@ -136,10 +137,13 @@ class _Capturer:
                 time.sleep(self.policy.retry_wait_s)
         raise AssertionError("unreachable")
 
-    def grab(self, station: int, events: list[str]) -> Frame:
-        cam = self.rig.camera
-        return self.attempt(lambda: cam.capture(timeout_s=self.policy.frame_timeout_s), "camera capture",
-                            station, events)
+    def camera(self, name: str):
+        return self.rig.camera if name == "camera" else self.rig.cameras[name]
+
+    def grab(self, station: int, events: list[str], camera: str = "camera") -> Frame:
+        cam = self.camera(camera)
+        what = "camera capture" if camera == "camera" else f"{camera} camera capture"
+        return self.attempt(lambda: cam.capture(timeout_s=self.policy.frame_timeout_s), what, station, events)
 
     # --- one frame -------------------------------------------------------------------------------
     def apply(self, spec: FrameSpec, station: int, events: list[str]) -> bool:
@@ -147,8 +151,15 @@ class _Capturer:
         rig = self.rig
         exposure = spec.exposure_s if spec.exposure_s is not None else self.base_exposure_s
         state = (spec.pattern, tuple(spec.lasers), exposure)
+        camera = self.camera(spec.camera)
+        # A camera that has not yet seen this state must let it settle too (a second camera's first
+        # frame after a pattern change), even when the devices are already set.
+        changed = self.seen.get(spec.camera) != state
+        self.seen[spec.camera] = state
+        if camera.exposure_s != exposure:
+            camera.exposure_s = exposure
         if state == self.state:
-            return False
+            return changed
         if rig.laser is not None:
             for i in range(rig.laser.count):
                 on = i < len(spec.lasers) and spec.lasers[i]
@@ -165,8 +176,6 @@ class _Capturer:
                                                                                   rig.projector.resolution)
                 self.attempt(lambda: rig.projector.show(image), f"projector pattern {spec.pattern}",
                              station, events)
-        if rig.camera.exposure_s != exposure:
-            rig.camera.exposure_s = exposure
         self.state = state
         return True
 
@@ -174,28 +183,31 @@ class _Capturer:
         """A fresh frame for ``spec`` (its sequence follows the previous one), and how many were discarded."""
         discarded = 0
         settle = self.settle if changed else 0
+        cam = spec.camera
         for k in range(self.policy.retries + 1):
             for _ in range(settle):
-                self.last = self.grab(station, events)
+                self.last[cam] = self.grab(station, events, cam)
                 discarded += 1
-            frame = self.grab(station, events)
+            frame = self.grab(station, events, cam)
             problem = None
-            if self.last is not None:
-                if frame.sequence <= self.last.sequence or frame.timestamp_s <= self.last.timestamp_s:
-                    problem = (f"a stale frame (number {frame.sequence} after {self.last.sequence}, "
-                               f"timestamp {frame.timestamp_s:.6f} s after {self.last.timestamp_s:.6f} s)")
-                elif frame.sequence != self.last.sequence + 1 and self.policy.dropped_frames == "recapture":
-                    problem = (f"dropped frames (number jumped from {self.last.sequence} to "
+            last = self.last.get(cam)
+            if last is not None:
+                if frame.sequence <= last.sequence or frame.timestamp_s <= last.timestamp_s:
+                    problem = (f"a stale frame (number {frame.sequence} after {last.sequence}, "
+                               f"timestamp {frame.timestamp_s:.6f} s after {last.timestamp_s:.6f} s)")
+                elif frame.sequence != last.sequence + 1 and self.policy.dropped_frames == "recapture":
+                    problem = (f"dropped frames (number jumped from {last.sequence} to "
                                f"{frame.sequence})")
-            if frame.sequence > (self.last.sequence if self.last is not None else -1):
-                self.last = frame
+            if frame.sequence > (last.sequence if last is not None else -1):
+                self.last[cam] = frame
             if problem is None:
                 return frame, discarded
             discarded += 1
             settle = self.settle        # the camera may be behind: let the pattern settle again
             log.warning("station %d frame %s: %s; capturing it again", station, spec.name, problem)
             events.append(f"frame {spec.name}: {problem}; recaptured")
-        raise CaptureFault(f"station {station} frame {spec.name}: the camera keeps delivering {problem} "
+        raise CaptureFault(f"station {station} frame {spec.name}: the {'camera' if cam == 'camera' else cam + ' camera'} "
+                           f"keeps delivering {problem} "
                            f"({self.policy.retries + 1} attempts); check the camera's connection and load",
                            station=station)
 
@@ -275,6 +287,10 @@ def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: F
                            f"to the rig file")
     if needs.turntable and rig.turntable is None:
         raise ScannerError(f"method {method.name!r} needs a turntable; add a [turntable] section")
+    for name in needs.cameras:
+        if name not in rig.cameras:
+            raise ScannerError(f"method {method.name!r} needs a second camera {name!r}; add a [{name}_camera] "
+                               f"section to the rig file (for the simulated rig: stereo = true in [sim.options])")
     cap = _Capturer(session, rig, method, policy)
     summary = CaptureSummary(cap.run)
     todo = []
@@ -301,6 +317,8 @@ def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: F
     finally:
         try:
             rig.camera.exposure_s = cap.base_exposure_s
+            for extra in rig.cameras.values():
+                extra.exposure_s = cap.base_exposure_s
         except DeviceError as e:          # the camera may be the fault being reported
             log.debug("could not restore the camera's exposure: %s", e)
         _return_to_start(rig)

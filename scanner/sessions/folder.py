@@ -126,7 +126,8 @@ class Manifest:
             raise ScannerError(f"session format {d['version']} is newer than this program understands "
                                f"({FORMAT_VERSION}); upgrade scanner")
         stations = tuple(Station(int(s["index"]), float(s["angle_deg"]),
-                                 tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"])
+                                 tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"],
+                                                 f.get("camera", "camera"))
                                        for f in s["frames"])) for s in d["stations"])
         ps = d.get("projector_size")
         return cls(d["created"], d["software"], d["rig_file"], d["rig_text"], d["devices"],

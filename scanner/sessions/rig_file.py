@@ -4,6 +4,7 @@
 
     calibration = "my-rig-calibration.json"   # relative to this file; optional for sim/OAK
     [camera]     backend = "opencv" | "oak" | "sim", then the backend's settings
+    [right_camera]  a stereo pair's second camera (same backends; "sim": stereo = true in [sim.options])
     [projector]  backend = "window" | "sim", ...
     [turntable]  backend = "horus" | "fabscan" | "sim", port = "/dev/ttyUSB0" | "sim-horus://default", ...
     [laser]      backend = ..., same port as the turntable: the same board drives both
@@ -44,6 +45,8 @@ log = logging.getLogger(__name__)
 BACKENDS: dict[str, dict[str, str | None]] = {
     "camera": {"opencv": "drivers.opencv_camera:OpenCVCamera", "oak": "drivers.oak.camera:OakCamera",
                "sim": None},
+    "right_camera": {"opencv": "drivers.opencv_camera:OpenCVCamera", "oak": "drivers.oak.camera:OakCamera",
+                     "sim": None},
     "projector": {"window": "drivers.projector_window:WindowProjector", "sim": None},
     "turntable": {"horus": "drivers.serial_boards.horus:HorusBoard", "fabscan": "drivers.serial_boards.fabscan:FabScanBoard", "sim": None},
     "laser": {"horus": "drivers.serial_boards.horus:HorusBoard", "fabscan": "drivers.serial_boards.fabscan:FabScanBoard", "sim": None},
@@ -116,6 +119,7 @@ class RigFile:
     projector: DeviceSpec | None = None
     turntable: DeviceSpec | None = None
     laser: DeviceSpec | None = None
+    right_camera: DeviceSpec | None = None
     calibration: Path | None = None
     scan: ScanSection = ScanSection()
     faults: FaultPolicy = field(default_factory=FaultPolicy)
@@ -123,7 +127,8 @@ class RigFile:
     name: str = ""
 
     def devices(self) -> list[DeviceSpec]:
-        return [d for d in (self.camera, self.projector, self.turntable, self.laser) if d is not None]
+        return [d for d in (self.camera, self.right_camera, self.projector, self.turntable, self.laser)
+                if d is not None]
 
     @property
     def uses_sim(self) -> bool:
@@ -166,8 +171,9 @@ def parse_rig_file(text: str, *, path: Path) -> RigFile:
     if not isinstance(data.get("name", ""), str):
         raise ScannerError(f"name in {where} must be a string")
     rig = RigFile(path, text, devices["camera"], devices.get("projector"), devices.get("turntable"),
-                  devices.get("laser"), None if calibration is None else (base / calibration).resolve(),
-                  scan, faults, sim, data.get("name", ""))
+                  devices.get("laser"), devices.get("right_camera"),
+                  None if calibration is None else (base / calibration).resolve(), scan, faults, sim,
+                  data.get("name", ""))
     from scanner.methods import method_class
     method_class(scan.method).with_options(dict(scan.options))   # unknown methods and options fail here
     try:
@@ -257,7 +263,13 @@ def build_rig(rig_file: RigFile) -> Rig:
     devices: dict[str, Any] = {}
     for spec in rig_file.devices():
         if spec.backend == "sim":
-            devices[spec.role] = getattr(sim_rig, spec.role)
+            if spec.role == "right_camera":
+                if "right" not in sim_rig.cameras:
+                    raise ScannerError(f"[right_camera] of {rig_file.path.name} is the simulated rig's second "
+                                       f"camera: set stereo = true in [sim.options]")
+                devices[spec.role] = sim_rig.cameras["right"]
+            else:
+                devices[spec.role] = getattr(sim_rig, spec.role)
             continue
         cls = _import(BACKENDS[spec.role][spec.backend])
         try:
@@ -285,6 +297,7 @@ def build_rig(rig_file: RigFile) -> Rig:
     return Rig(camera=devices["camera"], projector=devices.get("projector"), turntable=devices.get("turntable"),
                laser=devices.get("laser"), calibration=calibration,
                ground_truth=None if sim_rig is None else sim_rig.ground_truth, description=description,
+               cameras={"right": devices["right_camera"]} if "right_camera" in devices else {},
                operator=None if sim_rig is None else sim_rig.operator)
 
 

@@ -74,8 +74,8 @@ def _device_record(role: str, device, spec) -> dict:
 def _devices(rig: Rig, rig_file: RigFile) -> dict:
     specs = {d.role: d for d in rig_file.devices()}
     out = {role: _device_record(role, dev, specs.get(role)) for role, dev in
-           (("camera", rig.camera), ("projector", rig.projector), ("turntable", rig.turntable),
-            ("laser", rig.laser)) if dev is not None}
+           (("camera", rig.camera), ("right_camera", rig.cameras.get("right")), ("projector", rig.projector),
+            ("turntable", rig.turntable), ("laser", rig.laser)) if dev is not None}
     if rig.description:
         out["rig"] = rig.description
     return out

@@ -143,7 +143,8 @@ def shifted_right(right: np.ndarray, min_disp: int, levels: int) -> np.ndarray:
 
 
 def cost_volume(left: np.ndarray, right: np.ndarray, *, cost: str, min_disp: int, levels: int,
-                window: tuple[int, int] = (5, 5), census_window: tuple[int, int] = (7, 9)) -> np.ndarray:
+                window: tuple[int, int] = (5, 5), census_window: tuple[int, int] = (7, 9),
+                grad_weight: float = 0.25) -> np.ndarray:
     """The (D, H, W) cost volume of grey float32 images ``left``, ``right``.
 
     ``window`` (height, width, odd) is the aggregation window of ``sad``, ``ssd``, ``ncc`` and
@@ -157,7 +158,7 @@ def cost_volume(left: np.ndarray, right: np.ndarray, *, cost: str, min_disp: int
         return hamming_volume(census_transform(left, census_window), census_transform(right, census_window),
                               min_disp, levels)
     if cost == "census+grad":
-        return census_grad_volume(left, right, min_disp, levels, window=census_window)
+        return census_grad_volume(left, right, min_disp, levels, window=census_window, grad_weight=grad_weight)
     wh, ww = window
     if wh % 2 == 0 or ww % 2 == 0 or wh < 1 or ww < 1:
         raise ScannerError(f"the matching window must have odd sides, got {wh}x{ww}")

@@ -44,6 +44,9 @@ class SGBMOptions:
         Clipping of the x-derivative prefilter [preFilterCap].
     colour : bool
         Match the colour images (channels = 3) instead of grey.
+    pad : bool
+        Pad both images on the left by the disparity range (edge replicated) and crop the result:
+        StereoSGBM leaves the leftmost ``min_disp + levels`` columns unmatched otherwise.
     """
 
     block_size: int = 3
@@ -55,6 +58,7 @@ class SGBMOptions:
     disp12_max_diff: int = 1
     pre_filter_cap: int = 31
     colour: bool = True
+    pad: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -92,7 +96,12 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
         uniquenessRatio=options.uniqueness, speckleWindowSize=options.speckle_window,
         speckleRange=options.speckle_range, mode=MODES[options.mode])
     t = time.perf_counter()
-    raw = sgbm.compute(a, b)
+    border = max(0, min_disp + levels) if options.pad else 0
+    if border:
+        pad = ((0, 0), (border, 0)) + ((0, 0),) * (a.ndim - 2)
+        raw = sgbm.compute(np.pad(a, pad, mode="edge"), np.pad(b, pad, mode="edge"))[:, border:]
+    else:
+        raw = sgbm.compute(a, b)
     elapsed = time.perf_counter() - t
     disp = raw.astype(np.float32) / 16.0
     disp[(raw < min_disp * 16) | (disp >= max_disp)] = np.nan

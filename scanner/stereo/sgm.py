@@ -52,6 +52,8 @@ class SGMOptions:
         Pixel cost (:mod:`scanner.stereo.costs`).
     census_window : (int, int)
         Height and width of the census window (odd, at most 64 neighbours).
+    grad_weight : float
+        Weight of the gradient term of ``census+grad`` (cost units per grey level).
     directions : {8, 16}
     p1, p2 : float
         Penalties of a one-level and of a larger disparity step, in cost units.
@@ -74,6 +76,7 @@ class SGMOptions:
 
     cost: str = "census+grad"
     census_window: tuple[int, int] = (7, 9)
+    grad_weight: float = 0.25
     directions: int = 8
     p1: float = 8.0
     p2: float = 96.0
@@ -271,7 +274,7 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
     timings: dict[str, float] = {}
     t = time.perf_counter()
     cost = cost_volume(a, b, cost=options.cost, min_disp=min_disp, levels=max_disp - min_disp,
-                       census_window=options.census_window)
+                       census_window=options.census_window, grad_weight=options.grad_weight)
     timings["cost"] = time.perf_counter() - t
     t = time.perf_counter()
     total = aggregate(cost, a, p1=options.p1, p2=options.p2, p2_edge=options.p2_edge,
