@@ -19,6 +19,8 @@ import numpy as np
 from scanner.stereo import refine
 from scanner.stereo.disparity import DisparityMap, check_range
 
+_SLOTS = 4
+
 
 @dataclass(frozen=True)
 class CodeMatchOptions:
@@ -39,39 +41,70 @@ class CodeMatchOptions:
     lr_max_diff: float = 1.0
 
 
+def _segments(u: np.ndarray, max_step: float):
+    """Neighbouring pixel pairs ``(y, x), (y, x + 1)`` whose codes may be interpolated between."""
+    u0, u1 = u[:, :-1], u[:, 1:]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(u0) & np.isfinite(u1) & (np.abs(u1 - u0) < max_step)
+    ys, xs = np.nonzero(ok)
+    return ys, xs, u0[ys, xs], u1[ys, xs]
+
+
 def _one_way(u_ref, v_ref, u_other, v_other, min_disp, max_disp, sign, options):
-    """Sub-pixel matches of the reference view's codes in the other view: ``x_other = x - sign * d``."""
+    """Sub-pixel matches of the reference view's codes in the other view (``x_other = x - sign * d``).
+
+    The other view's segments are indexed by row and integer code (``_SLOTS`` per key: a code
+    spans two neighbouring segments, and may be seen again on another surface of the row), so each reference pixel looks up its candidates directly:
+    O(pixels), whatever the disparity range.
+    """
     h, w = u_ref.shape
+    ys, xs, a, b = _segments(u_other, options.max_code_step)
+    lo = np.floor(np.minimum(a, b)).astype(np.int64)
+    hi = np.floor(np.maximum(a, b)).astype(np.int64)
+    base = int(min(lo.min(initial=0), np.nanmin(u_ref, initial=0.0)) - 1)
+    span = int(max(hi.max(initial=0), np.nanmax(u_ref, initial=0.0)) + 2 - base)
+    seg = np.arange(len(ys))
+    n_keys = hi - lo + 1
+    rep = np.repeat(seg, n_keys)
+    offset = np.arange(len(rep)) - np.repeat(np.cumsum(n_keys) - n_keys, n_keys)
+    keys_all = ys[rep] * span + (lo[rep] + offset - base)
+    order = np.argsort(keys_all, kind="stable")
+    keys_sorted, ids_sorted = keys_all[order], rep[order]
+    first = np.r_[True, keys_sorted[1:] != keys_sorted[:-1]] if len(keys_sorted) else np.zeros(0, bool)
+    rank = np.arange(len(keys_sorted)) - np.maximum.accumulate(np.where(first, np.arange(len(keys_sorted)), 0))
+    slots = []
+    for k in range(_SLOTS):
+        table = np.full(h * span, -1, np.int64)
+        sel = rank == k
+        table[keys_sorted[sel]] = ids_sorted[sel]
+        slots.append(table)
+    ry, rx = np.nonzero(np.isfinite(u_ref))
+    code = u_ref[ry, rx]
+    keys = ry * span + (np.floor(code).astype(np.int64) - base)
     best_d = np.full((h, w), np.nan, np.float32)
     best_cost = np.full((h, w), np.inf, np.float32)
-    cols = np.arange(w)
-    ok_ref = np.isfinite(u_ref)
     use_rows = v_ref is not None and v_other is not None
-    for d in range(min_disp - 1, max_disp + 1):
-        xo = cols - sign * d                              # the other view's pixel left of the match
-        lo = np.clip(xo, 0, w - 2)
-        inside = (xo >= 0) & (xo <= w - 2)
-        u0, u1 = u_other[:, lo], u_other[:, lo + 1]
-        step = u1 - u0
+    for table in slots:
+        cand = table[keys]
+        have = cand >= 0
+        c = np.where(have, cand, 0)
+        u0, u1 = a[c], b[c]
         with np.errstate(invalid="ignore", divide="ignore"):
-            t = (u_ref - u0) / step
-            good = (inside[None, :] & ok_ref & np.isfinite(step) & (np.abs(step) < options.max_code_step)
-                    & (np.abs(step) > 1e-6) & (t >= 0) & (t < 1))
-        if not good.any():
-            continue
-        x_match = xo + np.where(good, t, 0.0)
-        disp = sign * (cols[None, :] - x_match)
-        cost = np.zeros((h, w), np.float32)
-        if use_rows:
-            vo = v_other[:, lo] * (1 - t) + v_other[:, lo + 1] * t
-            with np.errstate(invalid="ignore"):
-                dv = np.abs(vo - v_ref)
-                good &= ~(dv > options.max_row_code_diff)     # NaN (no row code) does not reject
-            cost = np.where(np.isfinite(dv), dv, 0.0).astype(np.float32)
+            t = (code - u0) / (u1 - u0)
+        good = have & (t >= 0) & (t <= 1)
+        x_match = xs[c] + np.where(good, t, 0.0)
+        disp = sign * (rx - x_match)
         good &= (disp >= min_disp) & (disp < max_disp)
-        better = good & (cost < best_cost)
-        best_d[better] = disp[better]
-        best_cost[better] = cost[better]
+        cost = np.zeros(len(ry), np.float32)
+        if use_rows:
+            vo = v_other[ys[c], xs[c]] * (1 - t) + v_other[ys[c], xs[c] + 1] * t
+            dv = np.abs(vo - v_ref[ry, rx])
+            with np.errstate(invalid="ignore"):
+                good &= ~(dv > options.max_row_code_diff)          # NaN (no row code) does not reject
+            cost = np.where(np.isfinite(dv), dv, 0.0).astype(np.float32)
+        better = good & (cost < best_cost[ry, rx])
+        best_d[ry[better], rx[better]] = disp[better]
+        best_cost[ry[better], rx[better]] = cost[better]
     return best_d, best_cost
 
 
