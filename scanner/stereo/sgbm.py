@@ -50,15 +50,15 @@ class SGBMOptions:
     """
 
     block_size: int = 3
-    p_scale: float = 1.0
+    p_scale: float = 2.0
     mode: str = "hh"
-    uniqueness: int = 5
-    speckle_window: int = 100
+    uniqueness: int = 0
+    speckle_window: int = 0
     speckle_range: int = 2
-    disp12_max_diff: int = 1
-    pre_filter_cap: int = 31
-    colour: bool = True
-    pad: bool = False
+    disp12_max_diff: int = -1
+    pre_filter_cap: int = 15
+    colour: bool = False
+    pad: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

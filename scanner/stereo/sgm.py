@@ -44,7 +44,8 @@ DIRECTIONS_16 = DIRECTIONS_8 + ((1, 2), (2, 1), (2, -1), (1, -2), (-1, 2), (-2, 
 
 @dataclass(frozen=True)
 class SGMOptions:
-    """Options of :func:`match`.
+    """Options of :func:`match`; the defaults are the tuned ones (``benchmarks/stereo.py --tune``: a
+    coordinate descent on synthetic pairs and Tsukuba, never on Venus or Teddy).
 
     Attributes
     ----------
@@ -75,16 +76,16 @@ class SGMOptions:
     """
 
     cost: str = "census+grad"
-    census_window: tuple[int, int] = (7, 9)
+    census_window: tuple[int, int] = (5, 7)
     grad_weight: float = 0.25
     directions: int = 8
-    p1: float = 8.0
+    p1: float = 16.0
     p2: float = 96.0
-    p2_edge: float = 8.0
-    subpixel: str = "equiangular"
+    p2_edge: float = 4.0
+    subpixel: str = "parabola"
     lr_max_diff: float = 1.0
     uniqueness: float = 0.0
-    speckle_size: int = 100
+    speckle_size: int = 50
     speckle_diff: float = 1.0
     fill: bool = True
     median: int = 3
