@@ -9,7 +9,7 @@ from calibration.errors import ScannerError
 from scanner.commands.args import int_at_least, name_values, positive_float
 
 NAME = "demo"
-METHODS = ("gray", "phase", "colour", "laser")
+METHODS = ("gray", "phase", "colour", "laser", "active-stereo", "sl-stereo")
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -32,7 +32,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="object mesh (PLY, OBJ or STL, in metres); default: a built-in object")
     demo.add_argument("--up", choices=("z", "y"), default="z", help="the mesh's up axis (default z)")
     demo.add_argument("--method", type=_methods, default=("gray",), metavar="M[,M...]|all",
-                      help="scan method(s): gray (default), phase, colour, laser, a comma-separated list or "
+                      help="scan method(s): gray (default), phase, colour, laser, active-stereo, sl-stereo, a list or "
                            "all; several give a comparison table")
     demo.add_argument("--views", type=int_at_least(3), default=None,
                       help="turntable stops (default 16; 180 for the laser)")
