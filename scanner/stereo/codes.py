@@ -38,7 +38,7 @@ class CodeMatchOptions:
 
     max_code_step: float = 3.0
     max_row_code_diff: float = 1.5
-    lr_max_diff: float = 1.0
+    lr_max_diff: float = 2.0
 
 
 def _segments(u: np.ndarray, max_step: float):
