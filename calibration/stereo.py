@@ -42,11 +42,15 @@ class StereoOptions:
         Let ``stereoCalibrate`` refine both cameras' intrinsics too (default: fixed).
     min_pairs : int
         Fewest views both cameras must have used.
+    left_camera : CameraModel or None
+        Known intrinsics of the left camera (e.g. a rig calibration's, refined with more data), used
+        and kept fixed instead of those from the left images; the pose is then consistent with them.
     """
 
     intrinsics: IntrinsicsOptions = field(default_factory=IntrinsicsOptions)
     refine_intrinsics: bool = False
     min_pairs: int = 3
+    left_camera: CameraModel | None = None
 
 
 @dataclass(eq=False)
@@ -195,10 +199,16 @@ def calibrate_stereo(left_images: Sequence[tuple[str, np.ndarray]], right_images
                            f"(need {options.min_pairs}); left rejected: {lres.rejected or 'none'}; right "
                            f"rejected: {rres.rejected or 'none'}; take more pairs with the whole board in both views")
     lc, rc = lres.camera, rres.camera
+    if options.left_camera is not None:
+        if options.left_camera.shape != lc.shape:
+            raise ScannerError(f"the given left camera is {options.left_camera.width}x{options.left_camera.height} "
+                               f"but the left images are {lc.width}x{lc.height}")
+        lc = options.left_camera
     if (lc.width, lc.height) != (rc.width, rc.height):
         log.info("left %dx%d and right %dx%d cameras differ in size", lc.width, lc.height, rc.width, rc.height)
     r0, t0 = _initial_pose(lres, rres, pairs)
-    flags = cv2.CALIB_USE_INTRINSIC_GUESS if options.refine_intrinsics else cv2.CALIB_FIX_INTRINSIC
+    refine = options.refine_intrinsics and options.left_camera is None
+    flags = cv2.CALIB_USE_INTRINSIC_GUESS if refine else cv2.CALIB_FIX_INTRINSIC
     flags |= cv2.CALIB_USE_EXTRINSIC_GUESS
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
     out = cv2.stereoCalibrateExtended(

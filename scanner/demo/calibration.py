@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from calibration.errors import ScannerError
+from calibration.stereo import StereoOptions
 from calibration.rig_calibration import RigCalibration
 from drivers.rig import Rig
 from scanner.rig_calibration.laser_session import (
@@ -42,7 +43,8 @@ def _calibrate(folder: Path, rig: Rig, lasers: bool, stereo: bool) -> RigCalibra
     if stereo:
         options = CalibrationSessionOptions()
         capture_stereo_calibration(folder / "stereo", rig, board=options.board, poses=options.hand_poses)
-        calibration = with_stereo(calibration, *calibrate_stereo_folder(folder / "stereo", board=options.board))
+        calibration = with_stereo(calibration, *calibrate_stereo_folder(
+            folder / "stereo", board=options.board, options=StereoOptions(left_camera=calibration.camera)))
     if lasers:
         laser_folder = folder / "laser"
         if not (laser_folder / "laser_calibration.json").exists():

@@ -66,7 +66,8 @@ def capture_stereo_calibration(folder: Path, rig: Rig, *, board: str, poses: int
 
 def calibrate_stereo_folder(folder: Path, *, board: str, options: StereoOptions = StereoOptions()):
     """The stereo calibration of a captured folder: a :class:`calibration.stereo.StereoResult` and its
-    rectification (for the vertical disparity left on the corners)."""
+    rectification (for the vertical disparity left on the corners). Give ``options.left_camera`` (the rig
+    calibration's camera) so that the pair's pose is consistent with the camera the rig uses."""
     folder = Path(folder)
     records = sorted(folder.glob("pose_*.json"))
     if not records:
