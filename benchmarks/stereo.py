@@ -17,6 +17,7 @@ Venus and Teddy are never used for tuning. The last line is JSON.
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import json
 import statistics
@@ -30,8 +31,7 @@ from pathlib import Path
 import numpy as np
 from stereo_data import MIDDLEBURY, ROOT, TUNING, middlebury, score, synthetic
 
-from scanner.stereo import make_options, match, matcher_names
-from scanner.stereo import refine
+from scanner.stereo import make_options, match, matcher_names, refine
 from scanner.stereo.sgbm import SGBMOptions
 from scanner.stereo.sgm import SGMOptions
 
@@ -132,7 +132,7 @@ def benchmark(pair_names, runs, skip):
         for method in matcher_names():
             if method in skip:
                 continue
-            r, t = _timed(lambda: match(pair.left, pair.right, method=method, max_disp=pair.max_disp),
+            r, t = _timed(functools.partial(match, pair.left, pair.right, method=method, max_disp=pair.max_disp),
                           1 if method == "graphcut" else runs)
             rows[method] = {**score(r.disparity, pair.truth), "time_s": t}
             if r.filled.any():

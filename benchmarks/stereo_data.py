@@ -11,7 +11,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from tests.paths import SHARED_DATA  # noqa: E402
+from tests.paths import SHARED_DATA
 
 DATA = SHARED_DATA / "stereo"
 
@@ -54,8 +54,8 @@ def synthetic(seed: int) -> Pair:
     for k in range(4):
         x0, y0 = rng.uniform(0, 0.7) * w, rng.uniform(0, 0.7) * h
         size = rng.uniform(0.2, 0.45)
-        kind = dict(box=(x0, y0, x0 + size * w, y0 + size * h)) if k % 2 == 0 else \
-            dict(disc=(x0 + 0.2 * w, y0 + 0.2 * h, 0.5 * size * h))
+        kind = {"box": (x0, y0, x0 + size * w, y0 + size * h)} if k % 2 == 0 else \
+            {"disc": (x0 + 0.2 * w, y0 + 0.2 * h, 0.5 * size * h)}
         layers.append(Layer(float(rng.uniform(12, 30)), float(rng.uniform(-0.03, 0.03)), float(rng.uniform(-0.03, 0.03)),
                             seed=seed * 10 + k + 1, texture_px=float(rng.uniform(1.2, 3)),
                             contrast=float(rng.uniform(0.3, 1.0)), **kind))

@@ -162,7 +162,7 @@ def _write_scan(out: Path, result, rectification, scale: float) -> list[Path]:
     if scale != 1.0:
         import cv2
         w, h = rectification.size
-        up = lambda a, interp: cv2.resize(a, (w, h), interpolation=interp)  # noqa: E731
+        up = lambda a, interp: cv2.resize(a, (w, h), interpolation=interp)
         result = DisparityMap(up(result.disparity, cv2.INTER_NEAREST) / scale, up(result.confidence, cv2.INTER_NEAREST),
                               round(result.min_disp / scale), round(result.max_disp / scale),
                               up(result.filled.astype(np.uint8), cv2.INTER_NEAREST) > 0)

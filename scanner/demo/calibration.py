@@ -19,8 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from calibration.errors import ScannerError
-from calibration.stereo import StereoOptions
 from calibration.rig_calibration import RigCalibration
+from calibration.stereo import StereoOptions
 from drivers.rig import Rig
 from scanner.rig_calibration.laser_session import (
     calibrate_laser_folder,

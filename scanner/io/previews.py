@@ -40,7 +40,7 @@ def mask_image(mask: np.ndarray) -> np.ndarray:
 def render_mesh(vertices: np.ndarray, triangles: np.ndarray, *, width: int = 800, height: int = 800,
                 elevation_deg: float = 25.0, azimuth_deg: float = -60.0) -> np.ndarray:
     """A grey Lambert-shaded render of a mesh (turntable frame, z up) by ray casting; no display needed."""
-    import open3d as o3d          # here, not at the top: the other previews must not pay its import
+    import open3d as o3d  # here, not at the top: the other previews must not pay its import
 
     img = np.full((height, width), 30, np.uint8)
     if len(triangles) == 0:
@@ -79,7 +79,7 @@ def with_colour_bar(image: np.ndarray, vmin: float, vmax: float, *, label: str =
     scale = max(0.35, min(0.6, h / 900))
     for i in range(ticks):
         frac = i / max(ticks - 1, 1)
-        y = int(round((1 - frac) * (h - 1)))
+        y = round((1 - frac) * (h - 1))
         y_text = min(max(y + 4, 12), h - 3)
         cv2.line(panel, (bar_w, y), (bar_w + 4, y), (0, 0, 0), 1)
         cv2.putText(panel, f"{vmin + frac * (vmax - vmin):.4g}", (bar_w + 6, y_text), cv2.FONT_HERSHEY_SIMPLEX,

@@ -64,7 +64,7 @@ def capture_stereo_calibration(folder: Path, rig: Rig, *, board: str, poses: int
         operator.remove_board()
 
 
-def calibrate_stereo_folder(folder: Path, *, board: str, options: StereoOptions = StereoOptions()):
+def calibrate_stereo_folder(folder: Path, *, board: str, options: StereoOptions | None = None):
     """The stereo calibration of a captured folder: a :class:`calibration.stereo.StereoResult` and its
     rectification (for the vertical disparity left on the corners). Give ``options.left_camera`` (the rig
     calibration's camera) so that the pair's pose is consistent with the camera the rig uses."""
@@ -77,7 +77,7 @@ def calibrate_stereo_folder(folder: Path, *, board: str, options: StereoOptions 
         r = json.loads(p.read_text())
         left.append((r["left"], read_image(folder / r["left"])))
         right.append((r["left"], read_image(folder / r["right"])))     # paired by name
-    result = calibrate_stereo(left, right, parse_board(board), options=options)
+    result = calibrate_stereo(left, right, parse_board(board), options=options or StereoOptions())
     return result, rectify(result)
 
 

@@ -108,7 +108,7 @@ def remove_speckles(disp: np.ndarray, *, max_size: int, max_diff: float) -> np.n
         return disp
     lo = float(disp[valid].min())
     fixed = np.where(valid, np.round((disp - lo) * 16.0), -1).clip(-1, 32767).astype(np.int16)
-    cv2.filterSpeckles(fixed, -1, int(max_size), max(1, int(round(max_diff * 16))))
+    cv2.filterSpeckles(fixed, -1, int(max_size), max(1, round(max_diff * 16)))
     out = disp.copy()
     out[fixed == -1] = np.nan
     return out
@@ -117,7 +117,7 @@ def remove_speckles(disp: np.ndarray, *, max_size: int, max_diff: float) -> np.n
 def _nearest_along_rows(disp: np.ndarray, reverse: bool) -> np.ndarray:
     """Per pixel, the nearest known disparity on its row to the left (or right when ``reverse``)."""
     d = disp[:, ::-1] if reverse else disp
-    h, w = d.shape
+    w = d.shape[1]
     idx = np.where(np.isfinite(d), np.arange(w)[None, :], -1)
     last = np.maximum.accumulate(idx, axis=1)
     out = np.where(last >= 0, np.take_along_axis(d, np.maximum(last, 0), axis=1), np.nan)

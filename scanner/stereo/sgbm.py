@@ -91,7 +91,7 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
     area = options.block_size ** 2
     sgbm = cv2.StereoSGBM_create(
         minDisparity=min_disp, numDisparities=levels, blockSize=options.block_size,
-        P1=int(round(8 * options.p_scale * channels * area)), P2=int(round(32 * options.p_scale * channels * area)),
+        P1=round(8 * options.p_scale * channels * area), P2=round(32 * options.p_scale * channels * area),
         disp12MaxDiff=options.disp12_max_diff, preFilterCap=options.pre_filter_cap,
         uniquenessRatio=options.uniqueness, speckleWindowSize=options.speckle_window,
         speckleRange=options.speckle_range, mode=MODES[options.mode])

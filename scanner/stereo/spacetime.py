@@ -64,7 +64,7 @@ def match_sequence(lefts: np.ndarray, rights: np.ndarray, *, min_disp: int = 0, 
         raise ScannerError(f"spacetime stereo takes two (T, H, W) sequences of one shape, got {a.shape} and {b.shape}")
     if a.shape[0] < 2:
         raise ScannerError("spacetime stereo needs at least two frame pairs")
-    t, h, w = a.shape
+    h, w = a.shape[1:]
     min_disp, max_disp = check_range(min_disp, max_disp, w)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()

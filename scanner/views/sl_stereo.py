@@ -12,7 +12,7 @@ cameras, as in the Middlebury 2003 ground truth.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -31,16 +31,16 @@ from scanner.views.stereo_pair import StereoGeometry, stereo_geometry
 class SLStereoOptions:
     """How a structured-light stereo view is decoded and matched."""
 
-    decode: GrayDecodeOptions = GrayDecodeOptions()
+    decode: GrayDecodeOptions = field(default_factory=GrayDecodeOptions)
     subpixel: bool = True
-    match: CodeMatchOptions = CodeMatchOptions()
+    match: CodeMatchOptions = field(default_factory=CodeMatchOptions)
     scale: float = 1.0
 
 
-def projector_coordinates(frames: np.ndarray, sequence: GrayCodeSequence, *, decode: GrayDecodeOptions = GrayDecodeOptions(),
+def projector_coordinates(frames: np.ndarray, sequence: GrayCodeSequence, *, decode: GrayDecodeOptions | None = None,
                           subpixel: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Continuous projector column and row per pixel (NaN where undecoded) of one camera's frames."""
-    dec = decode_gray_code(frames, sequence, options=decode)
+    dec = decode_gray_code(frames, sequence, options=decode or GrayDecodeOptions())
     if subpixel:
         u, _ = refine_stripes(dec.column, dec.column_valid, frames, sequence, axis="col")
         v = refine_stripes(dec.row, dec.row_valid, frames, sequence, axis="row")[0] if dec.row_valid.any() else None
@@ -68,8 +68,9 @@ def rectify_codes(geometry: StereoGeometry, u: np.ndarray, v: np.ndarray | None,
 
 def process_sl_stereo_view(left_frames: np.ndarray, right_frames: np.ndarray, sequence: GrayCodeSequence,
                            calibration: RigCalibration, angle_deg: float, *, volume: WorkingVolume,
-                           options: SLStereoOptions = SLStereoOptions()) -> StereoViewProducts:
+                           options: SLStereoOptions | None = None) -> StereoViewProducts:
     """Decode both cameras, match the codes along rectified rows and triangulate one view."""
+    options = options or SLStereoOptions()
     if left_frames.shape[1:3] != calibration.camera.shape:
         raise ScannerError(f"frames are {left_frames.shape[2]}x{left_frames.shape[1]} but the calibrated camera is "
                            f"{calibration.camera.width}x{calibration.camera.height}")

@@ -113,7 +113,7 @@ def test_window_matching_fattens_the_foreground_at_occlusion_edges():
     strip[10:90, 52:60] = True
     big = match(pair.left, pair.right, method="block", max_disp=24, options={"window": (15, 15), "lr_max_diff": -1.0})
     small = match(pair.left, pair.right, method="block", max_disp=24, options={"window": (5, 5), "lr_max_diff": -1.0})
-    fat = lambda r: np.mean(np.abs(r.disparity - 16.0)[strip] < 1.5)   # noqa: E731  (took the foreground's disparity)
+    fat = lambda r: np.mean(np.abs(r.disparity - 16.0)[strip] < 1.5)
     assert fat(big) > 0.3 and fat(big) > fat(small) + 0.2
 
 

@@ -18,7 +18,7 @@ def _sequence():
     rights = np.stack([cv2.imread(str(VASE / f"R_{i:02d}.png"), cv2.IMREAD_GRAYSCALE) for i in range(32)])
     # The right images are cropped narrower (553 vs 623 columns): pad them (dark, unmatched).
     rights = np.pad(rights, ((0, 0), (0, 0), (0, lefts.shape[2] - rights.shape[2])))
-    half = lambda s: np.stack([cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2), interpolation=cv2.INTER_AREA)  # noqa: E731
+    half = lambda s: np.stack([cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2), interpolation=cv2.INTER_AREA)
                                for f in s])
     return half(lefts[:, 150:420]), half(rights[:, 150:420])
 
