@@ -4,7 +4,8 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``pyproject.toml``):
 
 =================================  ==============================================================
-``decoding`` / ``io``              projected codes and their decoders / PNG, PLY and preview files
+``decoding`` / ``stereo`` / ``io`` projected codes and their decoders / two-view stereo matching /
+                                   PNG, PLY, PFM and preview files
 ``geometry``                       triangulation, range scans, normals, the working volume
 ``registration`` / ``fusion``      ICP and pose graphs / TSDF fusion and mesh clean-up
 ``views`` / ``merge``              one view's frames to a range scan / scans to poses and a mesh
