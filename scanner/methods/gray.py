@@ -68,6 +68,14 @@ def _sequence(width: int, height: int, rows: bool) -> GrayCodeSequence:
     return gray_code_sequence(width, height, rows=rows)
 
 
+def sequence_image(seq: GrayCodeSequence, pattern: str, *, method: str) -> np.ndarray:
+    """The image of the pattern named ``pattern`` in ``seq`` (a :class:`ScannerError` if there is none)."""
+    for i, spec in enumerate(seq.specs):
+        if spec.name == pattern:
+            return seq.image(i)
+    raise ScannerError(f"the {method} method has no pattern {pattern!r}")
+
+
 def _frame_name(pattern: str, exposure: int | None) -> str:
     return pattern if exposure is None else f"{pattern}_e{exposure}"
 
@@ -95,11 +103,7 @@ class GrayCodeMethod(ScanMethod):
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
     def pattern_image(self, pattern: str, projector_size: tuple[int, int]) -> np.ndarray:
-        seq = self.sequence(projector_size)
-        for i, spec in enumerate(seq.specs):
-            if spec.name == pattern:
-                return seq.image(i)
-        raise ScannerError(f"the gray method has no pattern {pattern!r}")
+        return sequence_image(self.sequence(projector_size), pattern, method=self.name)
 
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:

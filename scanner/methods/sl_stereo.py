@@ -28,6 +28,7 @@ from scanner.methods.base import (
     SessionReader,
     Station,
 )
+from scanner.methods.gray import sequence_image
 from scanner.stereo.codes import CodeMatchOptions
 from scanner.views.sl_stereo import SLStereoOptions, process_sl_stereo_view
 
@@ -83,11 +84,7 @@ class StructuredLightStereoMethod(ScanMethod):
         return [Station(i, float(a), frames) for i, a in enumerate(plan.angles_deg)]
 
     def pattern_image(self, pattern: str, projector_size: tuple[int, int]) -> np.ndarray:
-        seq = self.sequence(projector_size)
-        for i, spec in enumerate(seq.specs):
-            if spec.name == pattern:
-                return seq.image(i)
-        raise ScannerError(f"the sl-stereo method has no pattern {pattern!r}")
+        return sequence_image(self.sequence(projector_size), pattern, method=self.name)
 
     def projector_size(self, reader: SessionReader, calibration: RigCalibration) -> tuple[int, int]:
         """The pattern size recorded by the session (never the projector's calibration)."""
