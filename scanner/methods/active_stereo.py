@@ -50,7 +50,7 @@ class ActiveStereoMethodOptions:
     speckle_px: float = 3.0
     seed: int = 7
     matcher: str = "sgm"
-    scale: float = 0.5
+    scale: float = 0.75
     min_confidence: float = 0.05
 
     def view_options(self) -> ActiveStereoOptions:

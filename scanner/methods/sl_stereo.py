@@ -44,14 +44,15 @@ class SLStereoMethodOptions:
     subpixel : bool
         Sub-pixel stripe edges in each camera.
     scale : float
-        Match the rectified code maps resized by this factor.
+        Match the rectified code maps resized by this factor (the rectification keeps both whole
+        views, at about 0.67 of the cameras' resolution on the simulated rig; 1.5 matches at about it).
     max_row_code_diff : float
         Largest row-code difference of a match (projector pixels).
     """
 
     rows: bool = True
     subpixel: bool = True
-    scale: float = 1.0
+    scale: float = 1.5
     max_row_code_diff: float = 1.5
 
     def view_options(self) -> SLStereoOptions:

@@ -42,7 +42,7 @@ class ActiveStereoOptions:
     """
 
     matcher: str = "sgm"
-    scale: float = 0.5
+    scale: float = 0.75
     min_confidence: float = 0.05
     coarse_margin_px: int = 10
 

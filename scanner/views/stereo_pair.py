@@ -2,7 +2,10 @@
 that covers the working volume, and a disparity map turned into a posed, cropped range scan.
 
 The rectification comes from the rig calibration's camera and stereo pair only (never the
-projector). Matching may run on the rectified pair resized by ``scale`` (a cost volume of a
+projector). It keeps every pixel of both views (``alpha = 1``): with toed-in cameras the
+cropping rectification (``alpha = 0``) zooms in by about 1.9 on the simulated rig and cuts off
+the bottom of the working volume, where objects stand. Matching may run on the rectified pair
+resized by ``scale`` (a cost volume of a
 full-resolution pair over the whole working volume does not fit in memory); the range scan
 then has the scaled rectified camera's grid.
 """
@@ -95,8 +98,8 @@ def stereo_geometry(calibration: RigCalibration, *, scale: float = 1.0) -> Stere
     if calibration.stereo is None:
         raise ScannerError("the rig calibration has no stereo pair; calibrate the two cameras "
                            "('scanner calibrate stereo', or the demo's calibration session with a stereo method)")
-    if not 0.05 <= scale <= 1.0:
-        raise ScannerError(f"the matching scale must be in 0.05..1, got {scale}")
+    if not 0.05 <= scale <= 2.0:
+        raise ScannerError(f"the matching scale must be in 0.05..2, got {scale}")
     pair = calibration.stereo
     key = (b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in
                     (calibration.camera.K, calibration.camera.dist, pair.right.K, pair.right.dist,
@@ -104,6 +107,6 @@ def stereo_geometry(calibration: RigCalibration, *, scale: float = 1.0) -> Stere
     if key not in _CACHE:
         if len(_CACHE) > 8:
             _CACHE.clear()
-        rect = rectify_pair(calibration.camera, pair)
+        rect = rectify_pair(calibration.camera, pair, alpha=1.0)
         _CACHE[key] = StereoGeometry(rect, float(scale), _scaled(rect, float(scale)))
     return _CACHE[key]
