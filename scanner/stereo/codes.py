@@ -97,9 +97,9 @@ def _one_way(u_ref, v_ref, u_other, v_other, min_disp, max_disp, sign, options):
         good &= (disp >= min_disp) & (disp < max_disp)
         cost = np.zeros(len(ry), np.float32)
         if use_rows:
-            vo = v_other[ys[c], xs[c]] * (1 - t) + v_other[ys[c], xs[c] + 1] * t
-            dv = np.abs(vo - v_ref[ry, rx])
             with np.errstate(invalid="ignore"):
+                vo = v_other[ys[c], xs[c]] * (1 - t) + v_other[ys[c], xs[c] + 1] * t
+                dv = np.abs(vo - v_ref[ry, rx])
                 good &= ~(dv > options.max_row_code_diff)          # NaN (no row code) does not reject
             cost = np.where(np.isfinite(dv), dv, 0.0).astype(np.float32)
         better = good & (cost < best_cost[ry, rx])
