@@ -65,6 +65,8 @@ log = logging.getLogger(__name__)
 
 #: Turntable stops per method when ``views`` is not given (a laser sweep needs many).
 DEFAULT_VIEWS = {"laser": 180}
+#: Methods that use the simulated rig's second camera (calibrated as a stereo pair).
+STEREO_METHODS = ("active-stereo", "sl-stereo")
 STRUCTURED_LIGHT_VIEWS = 16
 #: ``quick``: a first look in well under a minute; stops per method, camera width, calibration plan.
 QUICK_VIEWS = {"laser": 48}
@@ -160,6 +162,8 @@ def _method_rig_options(options: DemoOptions, method: str) -> dict:
     rig_options = dict(options.rig_options)
     if method == "colour":
         rig_options.setdefault("camera_colour", True)      # one-shot colour stripes need a colour camera
+    if method in STEREO_METHODS:
+        rig_options.setdefault("stereo", True)             # the second camera
     return rig_options
 
 
@@ -169,6 +173,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
     lines += [f'name = "simulated turntable rig ({method})"',
               "[camera]", 'backend = "sim"', "[turntable]", 'backend = "sim"']
     lines += ["[laser]", 'backend = "sim"'] if method == "laser" else ["[projector]", 'backend = "sim"']
+    if method in STEREO_METHODS:
+        lines += ["[right_camera]", 'backend = "sim"']
     lines += ["[scan]", f"method = {_toml(method)}", f"views = {options.views_for(method)}"]
     if options.method_options:
         lines.append("[scan.options]")
@@ -185,10 +191,12 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
     return "\n".join(lines) + "\n"
 
 
-def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None):
+def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None, *, stereo: bool = False):
+    rig_options = _method_rig_options(options, method)
+    if stereo:
+        rig_options.setdefault("stereo", True)
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.simulated_camera_width,
-                    **_method_rig_options(options, method))
+                    camera_width=camera_width or options.simulated_camera_width, **rig_options)
 
 
 def _check_settings(out: Path, options: DemoOptions) -> None:
@@ -218,7 +226,8 @@ def run_demo(options: DemoOptions) -> dict:
     timings: dict[str, float] = {}
     # Building the rig checks the object and every rig option, and the methods their options, before
     # anything is written: a mistyped option must not leave a demo.json that then refuses the corrected command.
-    rig = _open_sim(options, options.methods[0])
+    stereo = any(m in STEREO_METHODS for m in options.methods)
+    rig = _open_sim(options, options.methods[0], stereo=stereo)
     if str(options.rig_options.get("object_colour", "")) == "patches" and "camera_colour" not in options.rig_options:
         log.warning("the simulated camera is monochrome, so the mesh's colours will be grey; add "
                     "--rig-option camera_colour=true for a colour camera")
@@ -239,7 +248,9 @@ def run_demo(options: DemoOptions) -> dict:
             with task("calibration", "calibration session (the simulated operator places the board)",
                       enabled=options.progress):
                 calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,
-                                                reopen=lambda width: _open_sim(options, options.methods[0], width),
+                                                stereo=stereo,
+                                                reopen=lambda width: _open_sim(options, options.methods[0], width,
+                                                                               stereo=stereo),
                                                 options=QUICK_CALIBRATION if options.quick else None)
             timings["calibration"] = time.perf_counter() - t
             prune_calibration_frames(out / "calibration", options.keep_frames)

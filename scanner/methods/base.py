@@ -52,6 +52,9 @@ class FrameSpec:
     colour : bool
         Store this frame in colour when the camera gives colour (e.g. the white frame, which
         colours the mesh); other frames of a method that is not ``colour`` are stored grey.
+    camera : str
+        Which camera takes it: ``"camera"`` (the main one) or a name of ``Rig.cameras``
+        (e.g. ``"right"``, the second camera of a stereo pair).
     """
 
     name: str
@@ -59,6 +62,7 @@ class FrameSpec:
     lasers: tuple[bool, ...] = ()
     exposure_s: float | None = None
     colour: bool = False
+    camera: str = "camera"
 
 
 @dataclass(frozen=True)
@@ -146,11 +150,12 @@ class MethodScan:
 
 @dataclass(frozen=True)
 class DeviceNeeds:
-    """The devices a method uses besides the camera."""
+    """The devices a method uses besides the camera (``cameras``: names of further cameras)."""
 
     projector: bool = False
     lasers: int = 0
     turntable: bool = True
+    cameras: tuple[str, ...] = ()
 
 
 class ScanMethod(ABC):

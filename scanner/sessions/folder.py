@@ -130,7 +130,7 @@ class Manifest:
                                f"({FORMAT_VERSION}); upgrade scanner")
         stations = tuple(Station(int(s["index"]), float(s["angle_deg"]),
                                  tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"],
-                                                 bool(f.get("colour", False)))
+                                                 bool(f.get("colour", False)), f.get("camera", "camera"))
                                        for f in s["frames"])) for s in d["stations"])
         ps = d.get("projector_size")
         return cls(d["created"], d["software"], d["rig_file"], d["rig_text"], d["devices"],
