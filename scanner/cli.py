@@ -19,8 +19,8 @@ from calibration.errors import ScannerError
 log = logging.getLogger("scanner")
 
 #: Subcommand modules (in ``scanner.commands``), in the order ``scanner --help`` lists them.
-COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "export", "view",
-            "import_"]
+COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "stereo", "export",
+            "view", "import_"]
 
 
 class _Parser(argparse.ArgumentParser):
