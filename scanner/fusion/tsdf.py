@@ -128,20 +128,26 @@ class TsdfVolume:
             blocks = np.argwhere(grid)
         return (blocks + lo // per_block).astype(np.int32)
 
-    def integrate(self, scan: RangeScan) -> int:
-        """Fuse one view, using its ``turntable_from_camera`` pose and per-pixel confidence.
+    def integrate(self, scan: RangeScan, weights: np.ndarray | None = None) -> int:
+        """Fuse one view, using its ``turntable_from_camera`` pose and per-pixel weights.
 
         Parameters
         ----------
         scan : RangeScan
             Organised points in the camera frame, with ``valid`` and ``confidence``.
+        weights : (H, W) array, optional
+            Per-pixel weight of each measurement (:func:`scanner.fusion.weights.fusion_weights`);
+            default the scan's ``confidence``.
 
         Returns
         -------
         int
             Number of voxels updated.
         """
-        usable = scan.valid & (scan.confidence > 0)
+        weight_map = scan.confidence if weights is None else np.asarray(weights, dtype=np.float32)
+        if weight_map.shape != scan.valid.shape:
+            raise ValueError(f"weights have shape {weight_map.shape}, the scan {scan.valid.shape}")
+        usable = scan.valid & (weight_map > 0)
         if not usable.any():
             return 0
         world = _transform(scan.turntable_from_camera, scan.points[usable])
@@ -170,7 +176,7 @@ class TsdfVolume:
         z, voxel_idx = z[inside], voxel_idx[inside]
 
         depth = scan.depth.ravel()[flat]
-        conf = np.where(usable.ravel()[flat], scan.confidence.ravel()[flat], 0.0)
+        conf = np.where(usable.ravel()[flat], weight_map.ravel()[flat], 0.0)
         sdf = depth - z
         update = (conf > 0) & (sdf >= -self.truncation_m)
         idx = voxel_idx[update]

@@ -87,6 +87,9 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 import open3d as o3d
+from scipy import sparse
+from scipy.sparse import csgraph
+from scipy.spatial import cKDTree
 
 from calibration import frames
 from scanner.geometry.range_scan import RangeScan
@@ -101,7 +104,10 @@ from scanner.registration.pairwise_icp import (
 _log = logging.getLogger(__name__)
 _reg = o3d.pipelines.registration
 
-EdgeKind = Literal["sequential", "loop_closure", "skip"]
+EdgeKind = Literal["sequential", "loop_closure", "skip", "tree", "overlap"]
+Graph = Literal["ring", "overlap"]
+#: Edge kinds that form the certain backbone of the pose graph (never pruned).
+CERTAIN: tuple[str, ...] = ("sequential", "tree")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -173,6 +179,17 @@ class RegistrationOptions:
         Line-process confidence below which an uncertain edge is pruned.
     preference_loop_closure : float
         open3d's weight of the uncertain edges' line process.
+    graph : {"ring", "overlap"}
+        Which pairs are aligned. "ring": views in turntable order (sequential,
+        loop closure, skip edges). "overlap": any scans, in any order, from
+        initial poses that are roughly right (a global registration, a
+        hand-held camera's drifting odometry): every pair whose clouds overlap
+        by at least ``min_edge_overlap`` at the first ICP distance is an edge;
+        the maximum spanning tree of those overlaps is the certain backbone
+        ("tree" edges), the others are uncertain ("overlap" edges, judged by the
+        line process), so a loop's closure error is spread over the loop.
+    min_edge_overlap : float
+        See ``graph``: the fraction of the smaller cloud within ``max_distances_m[0]`` of the other.
     """
 
     voxel_m: float = 0.0015
@@ -196,11 +213,17 @@ class RegistrationOptions:
     line_process_chi2: float = 1000.0
     edge_prune_threshold: float = 0.25
     preference_loop_closure: float = 1.0
+    graph: Graph = "ring"
+    min_edge_overlap: float = 0.1
 
     def __post_init__(self) -> None:
         d = self.max_distances_m
         if not d or any(b > a for a, b in zip(d, d[1:])) or min(d) <= 0:
             raise ValueError(f"max_distances_m must be positive and non-increasing, got {d}")
+        if self.graph not in ("ring", "overlap"):
+            raise ValueError(f"graph must be 'ring' or 'overlap', got {self.graph!r}")
+        if not 0 < self.min_edge_overlap <= 1:
+            raise ValueError(f"min_edge_overlap must be in (0, 1], got {self.min_edge_overlap}")
         if self.voxel_m <= 0:
             raise ValueError(f"voxel_m must be positive, got {self.voxel_m}")
         sigmas = {"turntable_tilt_sigma_deg": self.turntable_tilt_sigma_deg,
@@ -223,7 +246,7 @@ class EdgeDiagnostics:
     Attributes
     ----------
     source_view, target_view : int
-    kind : {"sequential", "loop_closure", "skip"}
+    kind : {"sequential", "loop_closure", "skip", "tree", "overlap"}
     fitness : float
         Fraction of source points with a target point within the last ICP distance.
     inlier_rmse_m : float
@@ -311,8 +334,38 @@ def _size_of(transform: np.ndarray) -> tuple[float, float]:
     return frames.rotation_angle_deg(transform), float(np.linalg.norm(transform[:3, 3]) * 1e3)
 
 
+def _overlap_edges(clouds: Sequence[o3d.geometry.PointCloud],
+                   options: RegistrationOptions) -> list[tuple[int, int, EdgeKind]]:
+    """(target, source, kind) for every pair that overlaps: a maximum spanning tree ("tree"), the rest "overlap"."""
+    n = len(clouds)
+    pts = [np.asarray(c.points) for c in clouds]
+    trees = [cKDTree(p) if len(p) else None for p in pts]
+    lo = [p.min(axis=0) if len(p) else None for p in pts]
+    hi = [p.max(axis=0) if len(p) else None for p in pts]
+    reach = options.max_distances_m[0]
+    found: list[tuple[int, int, float]] = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if trees[i] is None or trees[j] is None:
+                continue
+            if (lo[i] > hi[j] + reach).any() or (lo[j] > hi[i] + reach).any():
+                continue  # bounding boxes apart
+            small, large = (j, i) if len(pts[j]) <= len(pts[i]) else (i, j)
+            d, _ = trees[large].query(pts[small], distance_upper_bound=reach)
+            overlap = float(np.isfinite(d).mean())
+            if overlap >= options.min_edge_overlap:
+                found.append((i, j, overlap))
+    if not found:
+        return []
+    weights = sparse.coo_matrix(([-(o + 1e-6) for _, _, o in found], ([i for i, _, _ in found],
+                                                                        [j for _, j, _ in found])), shape=(n, n))
+    tree = csgraph.minimum_spanning_tree(weights.tocsr()).tocoo()
+    backbone = {frozenset((int(a), int(b))) for a, b in zip(tree.row, tree.col)}
+    return [(i, j, "tree" if frozenset((i, j)) in backbone else "overlap") for i, j, _ in found]
+
+
 def _edge_list(n: int, options: RegistrationOptions) -> list[tuple[int, int, EdgeKind]]:
-    """(target, source, kind) triples, each unordered pair once."""
+    """(target, source, kind) triples of the turntable ring, each unordered pair once."""
     edges: list[tuple[int, int, EdgeKind]] = [(i, i + 1, "sequential") for i in range(n - 1)]
     if options.loop_closure and n > 2:
         edges.append((n - 1, 0, "loop_closure"))
@@ -332,7 +385,7 @@ def _edge_list(n: int, options: RegistrationOptions) -> list[tuple[int, int, Edg
 def _max_correction_deg(opt: RegistrationOptions, kind: str) -> float:
     if opt.max_correction_deg is not None:
         return opt.max_correction_deg
-    if opt.turntable_sigma_deg is None:
+    if opt.turntable_sigma_deg is None or opt.graph != "ring":
         return 3.0
     return 5.0 * opt.turntable_sigma_deg * (np.sqrt(2.0) if kind == "skip" else 1.0)
 
@@ -368,7 +421,8 @@ def register_views(scans: Sequence[RangeScan], *,
               [len(c.points) for c in clouds], opt.voxel_m * 1e3, t1 - t0)
 
     results: list[_Edge] = []
-    for tgt, src, kind in _edge_list(n, opt):
+    edge_list = _overlap_edges(clouds, opt) if opt.graph == "overlap" else _edge_list(n, opt)
+    for tgt, src, kind in edge_list:
         a = align_pair(clouds[src], clouds[tgt], max_distances_m=opt.max_distances_m,
                        max_iterations=opt.max_iterations, robust_kernel=opt.robust_kernel,
                        estimation=opt.estimation)
@@ -428,9 +482,9 @@ def _initial_corrections(n: int, edges: list[_Edge]) -> list[np.ndarray]:
     correction); after every bridge the sequential edges are tried again. The
     uncertain edges are thus mostly judged against the sequential chain.
     """
-    levels = [[e for e in edges if e.diag.accepted and e.diag.kind == "sequential"],
-              [e for e in edges if e.diag.accepted and e.diag.kind != "sequential"],
-              [e for e in edges if e.diag.kind == "sequential"]]
+    levels = [[e for e in edges if e.diag.accepted and e.diag.kind in CERTAIN],
+              [e for e in edges if e.diag.accepted and e.diag.kind not in CERTAIN],
+              [e for e in edges if e.diag.kind in CERTAIN]]
     poses: dict[int, np.ndarray] = {0: np.eye(4)}
     while len(poses) < n:
         for level in levels:
@@ -494,7 +548,7 @@ def _optimise(n: int, edges: list[_Edge],
     graph = _reg.PoseGraph()
     for c in _initial_corrections(n, edges):
         graph.nodes.append(_reg.PoseGraphNode(c))
-    odometry = opt.turntable_sigma_deg is not None
+    odometry = opt.turntable_sigma_deg is not None and opt.graph == "ring"
     if odometry:
         # The reported angles' relative poses: an identity correction between consecutive views.
         info = _odometry_information(opt)
@@ -503,7 +557,7 @@ def _optimise(n: int, edges: list[_Edge],
             graph.edges.append(_reg.PoseGraphEdge(src, tgt, np.eye(4), info, uncertain=False))
     mean_info = np.mean([e.information for e in edges if e.diag.accepted], axis=0)
     for e in edges:
-        uncertain = e.diag.kind != "sequential"
+        uncertain = e.diag.kind not in CERTAIN
         info = e.information
         if not e.diag.accepted:
             if uncertain or odometry:
