@@ -48,6 +48,12 @@ class MeshStats:
         Surface area, square metres.
     volume_m3 : float or None
         Enclosed volume, cubic metres, if the mesh is watertight; else None.
+    euler_characteristic : int
+        ``V - E + F`` of the surface (:func:`surface_topology`): 2 for a sphere, 0 for a torus.
+    genus : int or None
+        Handles, summed over the pieces; None if the mesh is not edge-manifold.
+    boundary_loops : int
+        Hole rims (closed loops of boundary edges).
     """
 
     vertices: int
@@ -59,6 +65,9 @@ class MeshStats:
     watertight: bool
     area_m2: float
     volume_m3: float | None
+    euler_characteristic: int = 0
+    genus: int | None = None
+    boundary_loops: int = 0
 
     def to_dict(self) -> dict:
         """JSON-ready dictionary."""
@@ -331,6 +340,60 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
+def surface_topology(triangles: np.ndarray) -> tuple[int, int | None, int, int]:
+    """Euler characteristic, genus, pieces and boundary loops of the surface the triangles make.
+
+    Computed on the surface as a 2-manifold: pieces are joined by shared *edges*
+    (not by a vertex two sheets merely touch at), and a vertex where the fan of
+    triangles around it splits into several wedges (a pinch) counts once per
+    wedge, so a pinch does not change the genus. ``chi = V - E + F`` on that
+    surface and ``genus = (2 pieces - chi - loops) / 2``; the genus is None if
+    an edge has more than two triangles (no surface).
+    """
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    nt = len(t)
+    if nt == 0:
+        return 0, 0, 0, 0
+    sides = np.stack([t, np.roll(t, -1, axis=1)], axis=-1).reshape(-1, 2)   # side k of triangle k // 3
+    lo, hi = np.minimum(sides[:, 0], sides[:, 1]), np.maximum(sides[:, 0], sides[:, 1])
+    key = lo * (int(t.max()) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    k_sorted = key[order]
+    _, first, counts = np.unique(k_sorted, return_index=True, return_counts=True)
+    n_edges = len(counts)
+    if (counts > 2).any():
+        manifold = False
+    else:
+        manifold = True
+    # Corners: (triangle, vertex slot); corner c = 3 * tri + slot; side k runs from slot k % 3 to (k + 1) % 3.
+    shared = first[counts == 2]
+    s1, s2 = order[shared], order[shared + 1]
+    tri1, tri2 = s1 // 3, s2 // 3
+    a1, b1 = s1, 3 * tri1 + (s1 % 3 + 1) % 3         # corners of side s1: its start and end vertex
+    a2, b2 = s2, 3 * tri2 + (s2 % 3 + 1) % 3
+    same = sides[s1, 0] == sides[s2, 0]               # both sides start at the same vertex (inconsistent winding)
+    ca = np.where(same, a2, b2)                       # the corner of triangle 2 at side 1's start vertex
+    cb = np.where(same, b2, a2)
+    joins = np.concatenate([np.stack([a1, ca], 1), np.stack([b1, cb], 1)])
+    corners = 3 * nt
+    graph = sparse.coo_matrix((np.ones(len(joins), np.int8), (joins[:, 0], joins[:, 1])), shape=(corners, corners))
+    n_wedges, wedge = csgraph.connected_components(graph, directed=False)
+    tri_graph = sparse.coo_matrix((np.ones(len(tri1), np.int8), (tri1, tri2)), shape=(nt, nt))
+    pieces, _ = csgraph.connected_components(tri_graph, directed=False)
+    chi = n_wedges - n_edges + nt
+    boundary = order[first[counts == 1]]
+    loops = 0
+    if len(boundary):
+        ends = np.stack([wedge[boundary], wedge[3 * (boundary // 3) + (boundary % 3 + 1) % 3]], axis=1)
+        used, ends = np.unique(ends, return_inverse=True)
+        ends = ends.reshape(-1, 2)
+        bgraph = sparse.coo_matrix((np.ones(len(ends), np.int8), (ends[:, 0], ends[:, 1])),
+                                   shape=(len(used), len(used)))
+        loops, _ = csgraph.connected_components(bgraph, directed=False)
+    genus = (2 * pieces - chi - loops) // 2 if manifold else None
+    return int(chi), genus, int(pieces), int(loops)
+
+
 def mesh_stats(vertices: np.ndarray, triangles: np.ndarray) -> MeshStats:
     """Counts, topology, area and (if watertight) volume of a mesh."""
     v, t = _as_arrays(vertices, triangles)
@@ -346,7 +409,9 @@ def mesh_stats(vertices: np.ndarray, triangles: np.ndarray) -> MeshStats:
     components, _ = _triangle_components(t, len(v))
     area = float(triangle_areas(v, t).sum())
     volume = abs(signed_volume(v, t)) if watertight else None
-    return MeshStats(len(v), len(t), components, boundary, edge_manifold, oriented, watertight, area, volume)
+    euler, genus, _, loops = surface_topology(t)
+    return MeshStats(len(v), len(t), components, boundary, edge_manifold, oriented, watertight, area, volume,
+                     int(euler), genus, loops)
 
 
 def clean_mesh(vertices: np.ndarray, triangles: np.ndarray, *, min_area_fraction: float = 0.05,

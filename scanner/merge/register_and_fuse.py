@@ -25,7 +25,10 @@ from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from scanner.fusion import meshing
 from scanner.fusion.platform_closure import close_on_platform
+from scanner.fusion.poisson import poisson_mesh
+from scanner.fusion.topology import remove_small_handles
 from scanner.fusion.tsdf import TsdfVolume
+from scanner.fusion.weights import WeightOptions, fusion_weights
 from scanner.geometry.range_scan import RangeScan
 from scanner.registration.multiview import RegistrationOptions, RegistrationResult, register_views
 
@@ -56,6 +59,14 @@ class ReconstructOptions:
         is closed on the platform.
     max_hole_radius_m : float or None
         Other holes up to this radius are filled (None: leave them open).
+    method : {"tsdf", "poisson"}
+        Confidence-weighted TSDF fusion (Curless & Levoy) or screened Poisson.
+    weights : WeightOptions
+        The per-pixel fusion weights (:mod:`scanner.fusion.weights`).
+    max_handle_loop_voxels : float or None
+        Handles of the mesh whose shortest loop is at most this many voxels long are
+        spurious (fusion noise across a thin gap) and are cut and capped
+        (:mod:`scanner.fusion.topology`); None keeps every handle.
 
     Larger openings are left open on purpose: a surface invented over a large
     unseen region (the underside of an overhang) would be watertight but
@@ -69,6 +80,9 @@ class ReconstructOptions:
     close_on_platform: bool = True
     max_rim_height_m: float = 0.015
     max_hole_radius_m: float | None = 0.03
+    method: str = "tsdf"
+    weights: WeightOptions = field(default_factory=WeightOptions)
+    max_handle_loop_voxels: float | None = 12.0
 
 
 @dataclass(eq=False)
@@ -101,14 +115,18 @@ def register(session: Path, scans: list[RangeScan], options: ReconstructOptions)
 
 def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool = True,
          timings: dict[str, list[float]] | None = None):
-    """Stage 3: TSDF fusion and meshing."""
-    volume = TsdfVolume(voxel_m=options.voxel_m)
-    for scan in tqdm(scans, desc="fuse", unit="view", disable=not progress, leave=False):
-        t0 = time.perf_counter()
-        volume.integrate(scan)
-        if timings is not None:
-            timings.setdefault("integrate", []).append(time.perf_counter() - t0)
-    v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
+    """Stage 3: fusion (confidence-weighted TSDF, or screened Poisson) and meshing."""
+    if options.method == "poisson":
+        weights = [fusion_weights(s, options=options.weights) for s in scans]
+        v, f = poisson_mesh(scans, voxel_m=options.voxel_m, weights=weights)
+    else:
+        volume = TsdfVolume(voxel_m=options.voxel_m)
+        for scan in tqdm(scans, desc="fuse", unit="view", disable=not progress, leave=False):
+            t0 = time.perf_counter()
+            volume.integrate(scan, fusion_weights(scan, options=options.weights))
+            if timings is not None:
+                timings.setdefault("integrate", []).append(time.perf_counter() - t0)
+        v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
     if len(f) == 0:
         raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
                            "check the calibration and that the object is lit")
@@ -118,5 +136,14 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
         rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
         v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
         log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
-    return meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+    mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
                               max_hole_radius_m=options.max_hole_radius_m)
+    if options.max_handle_loop_voxels is not None and mesh.stats.genus:
+        before = mesh.stats.genus
+        v, f, removed = remove_small_handles(mesh.vertices, mesh.triangles,
+                                             max_loop_m=options.max_handle_loop_voxels * options.voxel_m)
+        if removed:
+            mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+                                      max_hole_radius_m=options.max_hole_radius_m)
+            log.info("topology: %d spurious handle(s) removed, genus %d -> %s", removed, before, mesh.stats.genus)
+    return mesh

@@ -189,7 +189,8 @@ class RegistrationOptions:
         ("tree" edges), the others are uncertain ("overlap" edges, judged by the
         line process), so a loop's closure error is spread over the loop.
     min_edge_overlap : float
-        See ``graph``: the fraction of the smaller cloud within ``max_distances_m[0]`` of the other.
+        See ``graph``: the fraction of the smaller cloud within the geometric mean of the first and
+        last ICP distance of the other.
     """
 
     voxel_m: float = 0.0015
@@ -342,7 +343,7 @@ def _overlap_edges(clouds: Sequence[o3d.geometry.PointCloud],
     trees = [cKDTree(p) if len(p) else None for p in pts]
     lo = [p.min(axis=0) if len(p) else None for p in pts]
     hi = [p.max(axis=0) if len(p) else None for p in pts]
-    reach = options.max_distances_m[0]
+    reach = float(np.sqrt(options.max_distances_m[0] * options.max_distances_m[-1]))
     found: list[tuple[int, int, float]] = []
     for i in range(n):
         for j in range(i + 1, n):
