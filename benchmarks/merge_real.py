@@ -79,15 +79,17 @@ def main() -> int:
     ap.add_argument("--views", default=",".join(map(str, TEN)))
     ap.add_argument("--voxel-mm", type=float, default=0.5)
     ap.add_argument("--threshold-mm", type=float, default=1.25)
+    ap.add_argument("--data", type=Path, default=DATA, help="the dragon_stand folder")
     args = ap.parse_args()
-    if not DATA.exists():
-        print(json.dumps({"skipped": f"{DATA} not found"}))
+    data = args.data
+    if not data.exists():
+        print(json.dumps({"skipped": f"{data} not found"}))
         return 0
     views = [int(v) for v in args.views.split(",")]
-    conf = read_conf(DATA / "dragonStandRight.conf")
+    conf = read_conf(data / "dragonStandRight.conf")
     voxel = args.voxel_mm / 1000
     t = time.perf_counter()
-    inputs = [load_scan(DATA / _name(k)) for k in views]
+    inputs = [load_scan(data / _name(k)) for k in views]
     load_s = time.perf_counter() - t
     result = merge_scans(inputs, options=MergeOptions(voxel_m=voxel))
     merge_s = time.perf_counter() - t - load_s
@@ -104,11 +106,11 @@ def main() -> int:
         rot.append(frames.rotation_angle_deg(err[:3, :3]))
         trans.append(float(np.linalg.norm(err[:3, 3]) * 1e3))
 
-    all_inputs = [load_scan(DATA / _name(k)) for k in ALL]
+    all_inputs = [load_scan(data / _name(k)) for k in ALL]
     reference = merge_scans(all_inputs, initial_poses=[conf[_name(k)] for k in ALL],
                             options=MergeOptions(voxel_m=voxel, refine=False))
     raw = np.concatenate([frames.apply(conf[_name(k)], g.points[g.valid])
-                          for k in ALL for g in [read_range_grid(DATA / _name(k))]])
+                          for k in ALL for g in [read_range_grid(data / _name(k))]])
     # Ours is in the first scan's file frame; the reference in the .conf world.
     ours_v = frames.apply(conf[first], result.mesh.vertices)
     cmp = _compare(ours_v, result.mesh.triangles, reference.mesh.vertices, reference.mesh.triangles, raw,
