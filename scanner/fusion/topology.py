@@ -74,7 +74,7 @@ def _edges(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _candidate_pieces(v: np.ndarray, t: np.ndarray, cell_m: float) -> list[np.ndarray]:
     """Triangle index sets of cell pieces that are not disks (Euler characteristic < 1), smallest first."""
-    edges, side_edge = _edges(t)
+    _, side_edge = _edges(t)
     centroid = v[t].mean(axis=1)
     found = []
     for offset in (0.0, 0.5):

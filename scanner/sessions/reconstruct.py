@@ -35,6 +35,7 @@ from scanner.geometry.working_volume import WorkingVolume
 from scanner.io.ply import write_ply
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
 from scanner.registration.multiview import RegistrationOptions
+from scanner.registration.turntable_prior import turntable_prior
 from scanner.sessions.folder import Session
 from scanner.sessions.start import session_method
 
@@ -48,18 +49,40 @@ def default_voxel_m(camera_width: int) -> float:
     return float(np.clip(0.001 * 1280 / camera_width, 0.0007, 0.004))
 
 
+def _turntable_step_deg(session: Session) -> float | None:
+    """The turntable's step from its driver settings (``steps_per_rev``), if the rig file gives one."""
+    settings = (session.manifest.devices.get("turntable") or {}).get("settings") or {}
+    try:
+        steps = float(settings["steps_per_rev"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return 360.0 / steps if steps > 0 else None
+
+
+def registration_options(session: Session, calibration: RigCalibration | None = None) -> RegistrationOptions:
+    """Pose-refinement options from what the rig's calibration measured and its rig file states.
+
+    The turntable prior's uncertainty comes from the calibration's turntable
+    quality (angle scatter, axis residuals), the firmware's step and the rig
+    file's stated repeatability (:mod:`scanner.registration.turntable_prior`);
+    never from a simulator's own figures.
+    """
+    cal = calibration if calibration is not None else session.calibration
+    prior = turntable_prior(cal.quality, step_deg=_turntable_step_deg(session),
+                            repeatability_deg=session.manifest.turntable_repeatability_deg)
+    log.info("turntable prior: %.3f deg about the axis, %.3f deg tilt, %.3f mm (%s)", prior.turntable_sigma_deg,
+             prior.turntable_tilt_sigma_deg, prior.turntable_sigma_m * 1e3, prior.source)
+    return prior.options()
+
+
 def default_options(session: Session, *, voxel_m: float | None = None, register_views: bool = True
                     ) -> ReconstructOptions:
-    """The reconstruction options the demo uses, from the session's camera and turntable figures."""
+    """The reconstruction options the demo uses, from the session's camera and its rig's calibration."""
     m = session.manifest
     options = ReconstructOptions(voxel_m=voxel_m or default_voxel_m(m.camera_size[0]))
     if not register_views:
         return replace(options, registration=None)
-    if m.turntable_repeatability_deg is not None:
-        # The stated repeatability of one move; two independent moves separate consecutive views.
-        sigma = max(np.sqrt(2.0) * float(m.turntable_repeatability_deg), 0.02)
-        options = replace(options, registration=RegistrationOptions(turntable_sigma_deg=sigma))
-    return options
+    return replace(options, registration=registration_options(session))
 
 
 def _build_scans(session: Session, calibration: RigCalibration, work: Path,

@@ -92,9 +92,9 @@ def _manifest(rig: Rig, rig_file: RigFile, method: ScanMethod, views: int | None
     projector_size = rig.projector.resolution if rig.projector is not None else None
     stations = method.stations(plan, projector_size=projector_size)
     volume = working_volume(rig, rig_file)
+    # Only what the rig file states: a simulated rig's description carries its simulator's own error
+    # figures, which no reconstruction may read (the registration prior comes from the calibration).
     repeat = rig_file.scan.turntable_repeatability_deg
-    if repeat is None:
-        repeat = rig.description.get("turntable_repeatability_deg")
     return Manifest(time.strftime("%Y-%m-%dT%H:%M:%S%z"), _software(), str(rig_file.path), rig_file.text,
                     _devices(rig, rig_file), "", method.name, method.options_dict(capture_only=True), plan,
                     tuple(stations), projector_size, tuple(rig.camera.resolution), volume.radius_m,
