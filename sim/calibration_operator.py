@@ -4,7 +4,8 @@ It implements the operator protocol of :mod:`scanner.rig_calibration.session`: h
 front of the camera and projector (the board tilted 15..45 deg about varied axes, at varied
 distances, its centre spread over the view, all seeded), the board standing on the platform
 (leaning back a little, facing the camera) for the turntable-axis views, and lying flat on
-the platform for the platform plane. Attach one to a simulated rig with :func:`attach_operator`
+the platform for the platform plane. Between the passes of a multi-pass scan it lays the object
+down in another position (:meth:`SimBoardOperator.place_object`). Attach one to a simulated rig with :func:`attach_operator`
 (the ``sim`` backend does it when it builds the rig).
 """
 
@@ -118,6 +119,47 @@ class SimBoardOperator:
             bottom = np.array([-w_m / 2, -0.03, 0.0]) - r @ np.array([0.0, h_m + margin, 0.0])
             pose = frames.make_transform(r, bottom)
         self._set(pose, "turntable")
+
+    def place_object(self, placement: int) -> np.ndarray:
+        """Put the object on the platform in placement ``placement`` (0: as the rig was built, upright).
+
+        For a multi-pass scan the operator lays the object down between passes:
+        placement ``k >= 1`` turns the upright object by 90 degrees about a
+        horizontal axis at azimuth ``(k - 1) * 90`` degrees (on its side, first
+        towards +y, then +x, ...), about a turn of ``(k - 1) * 37`` degrees about its
+        own axis (a person does not put it back the same way), and sets it down:
+        its lowest point on the platform, its footprint centred on the axis.
+        Returns ``placed_from_upright`` (ground truth only).
+        """
+        w = self._world
+        if not hasattr(self, "_upright"):
+            self._upright = (w.object_vertices.copy(), w.object_triangles.copy())
+        v, t = self._upright
+        if placement == 0:
+            move = np.eye(4)
+        else:
+            own = frames.rotation_about_axis([0, 0, 1], np.deg2rad(37.0 * (placement - 1)))
+            az = np.deg2rad(90.0 * (placement - 1))
+            tilt = frames.rotation_about_axis([np.cos(az), np.sin(az), 0.0], np.deg2rad(90.0))
+            rot = tilt @ own
+            turned = v @ rot.T
+            lo, hi = turned.min(axis=0), turned.max(axis=0)
+            shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2] + 1e-5])
+            move = frames.make_transform(rot, shift)
+        placed = frames.apply(move, v)
+        scene = o3d.t.geometry.RaycastingScene()
+        ids = [scene.add_triangles(o3d.core.Tensor(placed.astype(np.float32)), o3d.core.Tensor(t.astype(np.uint32))),
+               scene.add_triangles(o3d.core.Tensor(w.platform_vertices.astype(np.float32)),
+                                   o3d.core.Tensor(w.platform_triangles.astype(np.uint32)))]
+        if ids != [w.object_id, w.platform_id]:
+            raise RuntimeError("the simulated scene's geometry ids changed; update the operator")
+        w.object_vertices = placed
+        if self._object_scene is not None:
+            self._object_scene = scene         # the board is in use: the object goes back in remove_board
+        else:
+            w.scene = scene
+        w.scene_version += 1
+        return move
 
     def remove_board(self) -> None:
         """Take the board away and put the object back on the platform."""

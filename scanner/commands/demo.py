@@ -48,6 +48,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="change an option of the scan method, e.g. unwrapping=temporal (repeatable)")
     demo.add_argument("--no-registration", action="store_true",
                       help="trust the turntable's reported angles (skip ICP refinement)")
+    demo.add_argument("--passes", type=int_at_least(1), default=1,
+                      help="turntable passes (default 1); from the second on the simulated operator lays the "
+                           "object down, and the passes are registered to each other and fused, underside "
+                           "included, without closing the bottom on the platform")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -74,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
                                   voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
                                   rig_options=name_values(args.rig_option, option="--rig-option"),
                                   method_options=name_values(args.method_option, option="--method-option"),
-                                  register=False if args.no_registration else None, true_calibration=args.true_calibration))
+                                  register=False if args.no_registration else None, true_calibration=args.true_calibration,
+                                  passes=args.passes))
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']}; method {report['method']})")

@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +50,9 @@ from scanner.demo.report import (
     registration_report,
     write_previews,
 )
-from scanner.io.ply import read_ply
+from scanner.io.ply import read_ply, write_ply
+from scanner.merge.passes import register_passes
+from scanner.merge.register_and_fuse import fuse
 from scanner.methods import method_names
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
@@ -93,6 +95,10 @@ class DemoOptions:
         stations, and the turntable's small per-move errors average out within a sector).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
+    passes : int
+        Turntable passes per method: after the first (upright), the simulated operator lays the
+        object down in another position for each further pass; the passes are registered to each
+        other and fused with no closure on the platform (``merged_<method>/``, then ``mesh.ply``).
     """
 
     out_dir: Path
@@ -108,6 +114,7 @@ class DemoOptions:
     method_options: dict = field(default_factory=dict)
     register: bool | None = None
     true_calibration: bool = False
+    passes: int = 1
 
     def views_for(self, method: str) -> int:
         return self.views if self.views is not None else DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
@@ -158,7 +165,7 @@ def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None
 def _check_settings(out: Path, options: DemoOptions) -> None:
     """Refuse to resume a folder made with other settings (its frames and calibration would be mixed)."""
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
-                if k not in ("out_dir", "progress", "methods", "voxel_m", "register")}
+                if k not in ("out_dir", "progress", "methods", "voxel_m", "register", "passes")}
     path = out / "demo.json"
     if path.exists():
         old = json.loads(path.read_text()).get("settings")
@@ -199,7 +206,8 @@ def run_demo(options: DemoOptions) -> dict:
     for method in options.methods:
         reports[method] = _scan_and_evaluate(out, options, method, calibration, true_calibration)
     first = options.methods[0]
-    write_bytes_atomic(out / "mesh.ply", (out / f"scan_{first}" / "mesh.ply").read_bytes())
+    main_mesh = out / (f"merged_{first}" if options.passes > 1 else f"scan_{first}") / "mesh.ply"
+    write_bytes_atomic(out / "mesh.ply", main_mesh.read_bytes())
     write_bytes_atomic(out / "object_placed.ply",
                        (out / f"scan_{first}" / "ground_truth" / "object_placed.ply").read_bytes())
     timings["total"] = time.perf_counter() - t_start
@@ -214,8 +222,8 @@ def run_demo(options: DemoOptions) -> dict:
         "views": main["views"],
         "points": main["points"],
         "registration": main["registration"],
-        "mesh": main["mesh"],
-        "accuracy": main["accuracy"],
+        "mesh": main["passes"]["mesh"] if "passes" in main else main["mesh"],
+        "accuracy": main["passes"]["accuracy"] if "passes" in main else main["accuracy"],
         "methods": {m: r for m, r in reports.items()},
         "comparison": [method_row(m, r) for m, r in reports.items()],
     }
@@ -273,6 +281,41 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
         report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
                                                             truth.triangles).to_dict()
         timings["reconstruct_true_calibration"] = time.perf_counter() - t
+    if options.passes > 1:
+        t = time.perf_counter()
+        report["passes"] = _more_passes(out, options, method, calibration, result, truth, recon)
+        timings["passes"] = time.perf_counter() - t
     write_text_atomic(folder / "report.json", json.dumps(report, indent=2, default=json_default))
     return report
+
+
+def _more_passes(out: Path, options: DemoOptions, method: str, calibration: RigCalibration, first, truth,
+                 recon) -> dict:
+    """Passes 2.. with the object laid down by the simulated operator; registered to pass 1 and fused."""
+    passes = [first.scans]
+    for k in range(2, options.passes + 1):
+        folder = out / f"scan_{method}_pass{k}"
+        folder.mkdir(parents=True, exist_ok=True)
+        rig_path = folder / "rig.toml"
+        write_text_atomic(rig_path, rig_text(options, method, "../calibration.json"))
+        rig = _open_sim(options, method)
+        rig.calibration = calibration
+        rig.operator.place_object(k - 1)         # the operator lays the object down for this pass
+        if (folder / "session.json").exists():
+            session = resume_scan(folder, progress=options.progress, rig=rig).session
+        else:
+            session = start_scan(rig_path, folder, progress=options.progress, rig=rig).session
+        passes.append(reconstruct_session(session, options=default_options(session, voxel_m=options.voxel_m),
+                                          progress=options.progress).scans)
+    kept, alignments = register_passes(passes)
+    merged_options = replace(recon, close_on_platform=False, registration=None)
+    mesh = fuse([s for p in kept for s in p], merged_options, progress=options.progress)
+    folder = out / f"merged_{method}"
+    write_ply(folder / "mesh.ply", mesh.vertices, mesh.triangles, mesh.normals,
+              comments=[f"scanner {__version__}", f"{len(kept)} passes of method {method}, merged"])
+    accuracy = evaluate_mesh(mesh.vertices, mesh.triangles, truth.vertices, truth.triangles)
+    result = {"count": options.passes, "merged": len(kept), "alignments": [a.to_dict() for a in alignments],
+              "mesh": mesh.stats.to_dict(), "accuracy": accuracy.to_dict(), "platform_closure": False}
+    write_text_atomic(folder / "report.json", json.dumps(result, indent=2, default=json_default))
+    return result
 
