@@ -33,6 +33,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="new session folder (with --rig)")
     p.add_argument("--method", default=None, help="scan method (default: the rig file's [scan] method)")
     p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
+    p.add_argument("--new-pass", action="store_true",
+                   help="with --resume: capture a further pass of the session (SESSION/pass_2, ...) after laying "
+                        "the object down in another position; the passes are registered to each other and "
+                        "fused, underside included (SESSION/mesh_passes.ply)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
@@ -51,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
     if args.resume is not None and args.out is not None:
         raise ScannerError("--resume continues the session in place; drop --out")
+    if args.new_pass and args.resume is None:
+        raise ScannerError("--new-pass adds a pass to an existing session: give --resume SESSION")
     session_path = args.resume if args.resume is not None else args.out
     previous = signal.getsignal(signal.SIGTERM)
 
@@ -60,7 +66,17 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_term)
     progress = not args.no_progress
     try:
-        if args.resume is not None:
+        if args.new_pass:
+            from scanner.sessions.folder import Session
+            from scanner.sessions.passes import add_pass, next_pass_folder
+
+            folder = next_pass_folder(Session(args.resume))
+            if not (folder / "session.json").exists() and sys.stdin.isatty():
+                input(f"lay the object on the platform in a new position (e.g. on its side) for {folder.name}, "
+                      f"then press Enter ")
+            session_path = folder
+            outcome = add_pass(args.resume, progress=progress)
+        elif args.resume is not None:
             outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)
         else:
             outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress)
@@ -95,4 +111,10 @@ def run(args: argparse.Namespace) -> int:
         return 130
     print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
           f"watertight: {result.mesh_stats.watertight})")
+    if args.new_pass:
+        from scanner.sessions.passes import reconstruct_passes
+
+        record = reconstruct_passes(args.resume, progress=progress)
+        print(f"passes: {record['mesh']}  ({record['merged']} of {record['passes']} passes merged, "
+              f"{record['mesh_stats']['triangles']} triangles, genus {record['mesh_stats']['genus']})")
     return 0
