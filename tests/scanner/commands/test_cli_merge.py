@@ -11,6 +11,7 @@ import pytest
 from calibration import frames
 from scanner.cli import main
 from scanner.demo.evaluation import distances_to_mesh, sample_surface
+from tests.scanner.io.plyfile_grids import write_range_grid
 from tests.scanner.registration.test_registration import _blob, _views
 
 plyfile = pytest.importorskip("plyfile")
@@ -18,17 +19,7 @@ plyfile = pytest.importorskip("plyfile")
 
 def _write_grid(path, scan):
     """A Cyberware-style range grid of a scan's own pixel grid, in its camera frame (no pose)."""
-    rows, cols = scan.valid.shape
-    xyz = scan.points[scan.valid].astype(np.float32)
-    vertex = np.array([tuple(p) for p in xyz], dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
-    index = np.full(rows * cols, -1)
-    index[scan.valid.ravel()] = np.arange(len(xyz))
-    grid = np.empty(rows * cols, dtype=[("vertex_indices", "O")])
-    grid["vertex_indices"] = [np.array([] if i < 0 else [i], dtype=np.int32) for i in index]
-    plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex"),
-                     plyfile.PlyElement.describe(grid, "range_grid", val_types={"vertex_indices": "i4"},
-                                                 len_types={"vertex_indices": "u1"})],
-                    text=False, obj_info=[f"num_cols {cols}", f"num_rows {rows}"]).write(str(path))
+    write_range_grid(path, scan.points, scan.valid)
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +69,7 @@ def test_merge_without_poses(merged, capsys):
 
 
 def test_merge_with_given_poses_and_errors(merged, tmp_path):
-    tmp, views, names, paths = merged
+    _, views, names, paths = merged
     poses = tmp_path / "poses.json"
     poses.write_text(json.dumps({n: s.turntable_from_camera.tolist() for n, s in zip(names[:3], views[:3])}))
     assert main(["merge", *paths[:3], "--out", str(tmp_path / "m.ply"), "--poses", str(poses), "--no-refine"]) == 0

@@ -11,6 +11,7 @@ from scanner.io.ply_elements import read_ply_elements
 from scanner.io.range_grid import read_range_grid
 from scanner.io.stanford_conf import read_conf, write_conf
 from tests.paths import SHARED_DATA
+from tests.scanner.io.plyfile_grids import write_range_grid
 
 plyfile = pytest.importorskip("plyfile")
 DRAGON = SHARED_DATA / "range_scans" / "dragon_stand"
@@ -25,23 +26,9 @@ def _grid(rows=7, cols=9, seed=0):
 
 
 def _write_with_plyfile(path, pts, valid, *, text: bool, byte_order: str = "="):
-    """A Cyberware-style range grid, written by plyfile (another tool than ours)."""
-    rows, cols = valid.shape
-    xyz = pts[valid].astype(np.float32)
-    vertex = np.array([tuple(p) + (0.5 + 0.05 * i % 0.5,) for i, p in enumerate(xyz)],
-                      dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("confidence", "f4")])
-    index = np.full(rows * cols, -1)
-    index[valid.ravel()] = np.arange(len(xyz))
-    grid = np.empty(rows * cols, dtype=[("vertex_indices", "O")])
-    grid["vertex_indices"] = [np.array([] if i < 0 else [i], dtype=np.int32) for i in index]
-    data = plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex"),
-                            plyfile.PlyElement.describe(grid, "range_grid",
-                                                        val_types={"vertex_indices": "i4"},
-                                                        len_types={"vertex_indices": "u1"})],
-                           text=text, byte_order=byte_order,
-                           obj_info=[f"num_cols {cols}", f"num_rows {rows}", "is_cyberware_data 1"])
-    data.write(str(path))
-    return vertex
+    conf = 0.5 + 0.01 * np.arange(int(valid.sum())) % 0.5
+    return write_range_grid(path, pts, valid, text=text, byte_order=byte_order, confidence=conf,
+                            obj_info=("is_cyberware_data 1",))
 
 
 @pytest.mark.parametrize("text,order", [(True, "="), (False, "<"), (False, ">")])
