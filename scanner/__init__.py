@@ -6,8 +6,8 @@ Lowest first (each may import only those below it; checked by the import-linter 
 =================================  ==============================================================
 ``decoding`` / ``io``              projected codes and their decoders / PNG, PLY and preview files
 ``geometry``                       triangulation, range scans, normals, the working volume
-``registration`` / ``fusion``      ICP and pose graphs / TSDF fusion and mesh clean-up
-``views`` / ``merge``              one view's frames to a range scan / scans to poses and a mesh
+``registration`` / ``fusion``      global registration, ICP, pose graphs / TSDF, Poisson, topology
+``views`` / ``merge``              one view's frames to a range scan / any scans to poses and a mesh
 ``methods``                        scan methods as plug-ins: what to capture, how to process it
 ``sessions`` / ``rig_calibration`` scan sessions on disk / calibrating a whole rig
 ``demo``                           the simulated rig end to end, with a report against the truth

@@ -90,9 +90,9 @@ class DemoOptions:
     method_options : dict
         Options of the scan method(s), by name (e.g. ``{"unwrapping": "temporal"}``).
     register : bool or None
-        Refine the view poses by ICP (False: trust the turntable's angles); None: yes for structured
-        light, no for the laser (its sector scans are built from the reported angles of many
-        stations, and the turntable's small per-move errors average out within a sector).
+        Refine the view poses by ICP (False: trust the turntable's angles); None: yes, for every
+        method (the laser's sector scans too: each sector's pose is refined as a whole, with the
+        turntable prior of the calibration; the stations within a sector keep their reported angles).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
     passes : int
@@ -250,7 +250,7 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     else:
         session = start_scan(rig_path, folder, progress=options.progress, rig=rig).session
     timings["capture"] = time.perf_counter() - t
-    register = options.register if options.register is not None else method != "laser"
+    register = options.register if options.register is not None else True
     recon = default_options(session, voxel_m=options.voxel_m, register_views=register)
     t = time.perf_counter()
     result = reconstruct_session(session, options=recon, progress=options.progress)

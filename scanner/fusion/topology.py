@@ -25,11 +25,11 @@ small neighbourhoods, since a spurious handle is small and a real one is not):
    shortest of them is taken.
 3. **Cut and cap.** A loop no longer than ``max_loop_m`` is cut out (the
    triangles touching it are removed, which leaves two small rims if it went
-   around a handle) and the rims are capped
-   (:func:`scanner.fusion.meshing.fill_holes`). The result is kept only if the
-   genus fell and the mesh stayed edge-manifold; a loop that separates the
-   surface (around a thin tube that is really there) does not lower the genus
-   and is left alone.
+   around a handle) and each new rim is capped by a fan about its centroid.
+   The result is kept only if the genus fell without new pieces or holes; a
+   loop that separates the surface (around a thin tube that is really there)
+   does not lower the genus and is left alone. Each try costs a topology pass
+   over the whole mesh, so at most ``4 genus + 8`` loops are tried.
 
 Real handles (a cup's) have loops far longer than a few voxels and are kept.
 """
@@ -67,40 +67,46 @@ def topology(vertices: np.ndarray, triangles: np.ndarray) -> Topology:
 def _edges(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges (E, 2) and, per triangle side (3T,), its edge index."""
     e = np.stack([t, np.roll(t, -1, axis=1)], axis=-1).reshape(-1, 2)
-    e = np.sort(e, axis=1)
-    unique, inverse = np.unique(e, axis=0, return_inverse=True)
-    return unique, inverse.ravel()
+    lo, hi = e.min(axis=1), e.max(axis=1)
+    n = int(t.max(initial=0)) + 1
+    unique, inverse = np.unique(lo * n + hi, return_inverse=True)
+    return np.stack([unique // n, unique % n], axis=1), inverse.ravel()
 
 
 def _candidate_pieces(v: np.ndarray, t: np.ndarray, cell_m: float) -> list[np.ndarray]:
-    """Triangle index sets of cell pieces that are not disks (Euler characteristic < 1), smallest first."""
-    _, side_edge = _edges(t)
+    """Triangle index sets of cell pieces that are not disks (Euler characteristic < 1), most handles first."""
+    edges, side_edge = _edges(t)
+    n_v = int(t.max(initial=0)) + 1
     centroid = v[t].mean(axis=1)
+    tri_of_side = np.repeat(np.arange(len(t)), 3)
+    order = np.argsort(side_edge, kind="stable")
+    se, ts = side_edge[order], tri_of_side[order]
+    pair = np.flatnonzero(se[1:] == se[:-1])
+    a, b = ts[pair], ts[pair + 1]
     found = []
     for offset in (0.0, 0.5):
         cell = np.floor(centroid / cell_m + offset).astype(np.int64)
-        _, cell_id = np.unique(cell, axis=0, return_inverse=True)
-        cell_id = cell_id.ravel()
+        cell -= cell.min(axis=0)
+        span = cell.max(axis=0) + 1
+        cell_id = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
         # Triangles sharing an edge within the same cell are joined.
-        tri_of_side = np.repeat(np.arange(len(t)), 3)
-        order = np.argsort(side_edge, kind="stable")
-        se, ts = side_edge[order], tri_of_side[order]
-        pair = np.flatnonzero(se[1:] == se[:-1])
-        a, b = ts[pair], ts[pair + 1]
         same = cell_id[a] == cell_id[b]
         graph = sparse.coo_matrix((np.ones(int(same.sum()), np.int8), (a[same], b[same])), shape=(len(t), len(t)))
         _, piece = csgraph.connected_components(graph, directed=False)
         # Euler characteristic of each piece: V - E + F.
         f = np.bincount(piece)
-        pe = np.unique(np.stack([np.repeat(piece, 3), side_edge], axis=1), axis=0)
-        e_count = np.bincount(pe[:, 0], minlength=len(f))
-        pv = np.unique(np.stack([np.repeat(piece, 3), t.ravel()], axis=1), axis=0)
-        v_count = np.bincount(pv[:, 0], minlength=len(f))
+        side_piece = np.repeat(piece.astype(np.int64), 3)
+        e_count = np.bincount(np.unique(side_piece * len(edges) + side_edge) // len(edges), minlength=len(f))
+        v_count = np.bincount(np.unique(side_piece * n_v + t.ravel()) // n_v, minlength=len(f))
         chi = v_count - e_count + f
-        for p in np.flatnonzero(chi < 1):
-            found.append(np.flatnonzero(piece == p))
-    found.sort(key=len)
-    return found
+        bad = np.flatnonzero(chi < 1)
+        if len(bad):
+            members = np.argsort(piece, kind="stable")
+            starts = np.concatenate([[0], np.cumsum(f)])
+            found += [(int(chi[p]), members[starts[p]:starts[p + 1]]) for p in bad]
+    # A handle inside a cell leaves a piece of chi <= -1; a tube crossing it (real or not) an annulus, chi = 0.
+    found.sort(key=lambda c: (c[0], len(c[1])))
+    return [tris for _, tris in found]
 
 
 def _shortest_loop(v: np.ndarray, t: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -171,11 +177,20 @@ def _shortest_loop(v: np.ndarray, t: np.ndarray, tris: np.ndarray) -> tuple[np.n
     return best
 
 
-def _cut_and_cap(v: np.ndarray, t: np.ndarray, loop: np.ndarray, cap_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+def _cut_and_cap(v: np.ndarray, t: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Remove the triangles touching ``loop`` and close the rims that leaves with fans (new centre vertices)."""
     touching = np.isin(t, loop).any(axis=1)
-    vv, tt = meshing.compact(v, t[~touching])
-    vv, tt = meshing.fill_holes(vv, tt, max_hole_radius_m=cap_radius_m)
-    return vv, meshing.orient_outward(vv, tt)
+    band = np.unique(t[touching])
+    kept = t[~touching]
+    new_v, new_t = [v], [kept]
+    n = len(v)
+    for rim in meshing.boundary_loops(kept):
+        if len(rim) < 3 or not np.isin(rim, band).all():
+            continue                            # an old hole, not one the cut made
+        new_t.append(np.stack([np.roll(rim, -1), rim, np.full_like(rim, n)], axis=1))
+        new_v.append(v[rim].mean(axis=0, keepdims=True))
+        n += 1
+    return np.concatenate(new_v), np.concatenate(new_t).astype(np.int64)
 
 
 def remove_small_handles(vertices: np.ndarray, triangles: np.ndarray, *, max_loop_m: float,
@@ -192,13 +207,17 @@ def remove_small_handles(vertices: np.ndarray, triangles: np.ndarray, *, max_loo
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     stats = meshing.mesh_stats(v, t)
-    if not stats.genus or not stats.edge_manifold:
+    if not stats.genus or not stats.edge_manifold or not stats.oriented:
         return v, t, 0
     removed = 0
     tried: set[tuple[int, ...]] = set()
-    while removed < max_handles and stats.genus:
+    attempts = 4 * int(stats.genus) + 8       # each costs a topology pass over the whole mesh
+    _, genus0, pieces0, loops0 = meshing.surface_topology(t)
+    while removed < max_handles and genus0 and attempts > 0:
         change = None
         for piece in _candidate_pieces(v, t, max_loop_m / 2):
+            if attempts <= 0:
+                break
             found = _shortest_loop(v, t, piece)
             if found is None or found[1] > max_loop_m:
                 continue
@@ -207,16 +226,19 @@ def remove_small_handles(vertices: np.ndarray, triangles: np.ndarray, *, max_loo
             if signature in tried:
                 continue
             tried.add(signature)
-            nv, nt = _cut_and_cap(v, t, loop, cap_radius_m=max_loop_m)
-            new = meshing.mesh_stats(nv, nt)
-            if new.genus is not None and new.edge_manifold and new.genus < stats.genus and \
-                    new.boundary_loops <= stats.boundary_loops and new.components <= stats.components:
+            attempts -= 1
+            nv, nt = _cut_and_cap(v, t, loop)
+            _, genus, pieces, loops = meshing.surface_topology(nt)
+            if genus is not None and genus < genus0 and loops <= loops0 and pieces <= pieces0:
                 log.info("topology: handle with a %.2f mm loop at %s removed (genus %d -> %d)", size * 1e3,
-                         np.round(v[loop].mean(axis=0), 4).tolist(), stats.genus, new.genus)
-                change = (nv, nt, new)
+                         np.round(v[loop].mean(axis=0), 4).tolist(), genus0, genus)
+                change = (nv, nt, genus, pieces, loops)
                 break
         if change is None:
             break
-        v, t, stats = change
+        v, t, genus0, pieces0, loops0 = change
         removed += 1
+    if removed:
+        v, t = meshing.compact(v, t)
+        t = meshing.orient_outward(v, t)
     return v, t, removed
