@@ -9,8 +9,13 @@ range-grid PLYs of ``/work/shared/data/range_scans/dragon_stand/`` with *no* pos
 * **the mesh** against a reference: all 15 scans fused with the ``.conf`` poses as they are (no
   refinement; same fusion, same voxel), after a rigid alignment (point-to-plane ICP of the mesh's
   samples onto the reference, from the ``.conf`` pose of the first scan). The repository has no
-  reconstruction of this scan set, so this is the stand-in for "the repository's own reconstruction";
-* **the mesh** against the raw scan points of all 15 scans placed by the ``.conf`` (no fusion at all).
+  reconstruction of this scan set, so this is the stand-in for "the repository's own reconstruction"
+  (``vs_reference``);
+* the same against all 15 scans fused from the ``.conf`` poses *refined* by this project's multiway
+  ICP and pose graph (``vs_reference_refined``): starting from the ``.conf``, the refinement moves the
+  scans by up to 0.56 deg to the arrangement that the ten views without poses also reach (within
+  0.003 deg), and every neighbouring pair then fits better than under the ``.conf``;
+* each mesh also against the raw scan points of all 15 scans placed by that reference's poses.
 
 The last stdout line is JSON (keys in ``benchmarks/README.md``).
 """
@@ -32,6 +37,7 @@ from scanner.demo.evaluation import distances_to_mesh, sample_surface
 from scanner.io.range_grid import read_range_grid
 from scanner.io.stanford_conf import read_conf
 from scanner.merge.merge_scans import MergeOptions, merge_scans
+from scanner.merge.register_and_fuse import ReconstructOptions
 from scanner.merge.scan_inputs import load_scan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,14 +113,19 @@ def main() -> int:
         trans.append(float(np.linalg.norm(err[:3, 3]) * 1e3))
 
     all_inputs = [load_scan(data / _name(k)) for k in ALL]
-    reference = merge_scans(all_inputs, initial_poses=[conf[_name(k)] for k in ALL],
-                            options=MergeOptions(voxel_m=voxel, refine=False))
-    raw = np.concatenate([frames.apply(conf[_name(k)], g.points[g.valid])
-                          for k in ALL for g in [read_range_grid(data / _name(k))]])
-    # Ours is in the first scan's file frame; the reference in the .conf world.
-    ours_v = frames.apply(conf[first], result.mesh.vertices)
-    cmp = _compare(ours_v, result.mesh.triangles, reference.mesh.vertices, reference.mesh.triangles, raw,
-                   args.threshold_mm / 1000)
+    # The references keep their handles (no topology pass): it changes no distance and takes minutes.
+    fusion = ReconstructOptions(close_on_platform=False, registration=None, max_handle_loop_voxels=None)
+    compared = {}
+    ours_v = frames.apply(conf[first], result.mesh.vertices)   # ours: in the first scan's file frame
+    for name, refine in (("vs_reference", False), ("vs_reference_refined", True)):
+        reference = merge_scans(all_inputs, initial_poses=[conf[_name(k)] for k in ALL],
+                                options=MergeOptions(voxel_m=voxel, refine=refine, fusion=fusion))
+        placed = {n: p for n, p in zip(reference.names, reference.world_from_file)}
+        raw = np.concatenate([frames.apply(placed[_name(k)], g.points[g.valid])
+                              for k in ALL for g in [read_range_grid(data / _name(k))]])
+        compared[name] = _compare(ours_v, result.mesh.triangles, reference.mesh.vertices, reference.mesh.triangles,
+                                  raw, args.threshold_mm / 1000)
+        print(f"{name}: {compared[name]}", file=sys.stderr)
     out = {
         "views": views, "left_out": result.left_out, "voxel_mm": args.voxel_mm,
         "threshold_mm": args.threshold_mm,
@@ -125,7 +136,7 @@ def main() -> int:
         if result.global_registration else 0,
         "mesh": {k: result.mesh.stats.to_dict()[k] for k in ("triangles", "watertight", "genus",
                                                               "euler_characteristic", "boundary_loops")},
-        "vs_reference": cmp,
+        **compared,
         "load_s": load_s, "merge_s": merge_s, "timings_s": result.timings_s,
     }
     print(json.dumps(out))
