@@ -57,4 +57,10 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or (args.workdir or args.session) / "mesh.ply"
     print(f"mesh: {out}  ({len(result.triangles)} triangles, watertight: {result.mesh_stats.watertight}); "
           f"{len(result.scans)} range scans, {sum(s.count for s in result.scans)} points")
+    from scanner.sessions.passes import pass_folders, reconstruct_passes
+
+    if pass_folders(session) and args.workdir is None and args.calibration is None and args.from_stage == "scans":
+        record = reconstruct_passes(session, first=result, progress=not args.no_progress)
+        print(f"passes: {record['mesh']}  ({record['merged']} of {record['passes']} passes merged, "
+              f"genus {record['mesh_stats']['genus']})")
     return 0

@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     if args.new_pass:
         from scanner.sessions.passes import reconstruct_passes
 
-        record = reconstruct_passes(args.resume, progress=progress)
+        record = reconstruct_passes(args.resume, progress=progress)   # the first pass, then this one
         print(f"passes: {record['mesh']}  ({record['merged']} of {record['passes']} passes merged, "
               f"{record['mesh_stats']['triangles']} triangles, genus {record['mesh_stats']['genus']})")
     return 0

@@ -94,6 +94,8 @@ class MergeResult:
     mesh : meshing.CleanMesh
     voxel_m : float
     timings_s : dict
+    kept : list of int
+        The inputs merged (indices into ``names``), in the order the registration numbered them.
     """
 
     names: list[str]
@@ -104,6 +106,7 @@ class MergeResult:
     mesh: meshing.CleanMesh
     voxel_m: float
     timings_s: dict[str, float]
+    kept: list[int] = field(default_factory=list)
 
     def pair_report(self) -> list[dict]:
         """Every aligned pair: overlap, residual, accepted or not and why (global, then refinement)."""
@@ -115,7 +118,7 @@ class MergeResult:
                 out.append(d)
         if self.refinement is not None:
             for e in self.refinement.edges:
-                kept = self._kept
+                kept = self.kept
                 why = ("pruned by the pose graph: inconsistent with the other pairs" if e.pruned
                        else "accepted" if e.accepted else
                        "rejected: too little overlap or an implausible correction")
@@ -126,8 +129,6 @@ class MergeResult:
                             "correction_mm": round(e.correction_mm, 4),
                             "accepted": bool(e.accepted and not e.pruned), "reason": why})
         return out
-
-    _kept: list[int] = field(default_factory=list)
 
 
 def _pair_dict(p: PairAlignment, names: Sequence[str]) -> dict:
@@ -218,6 +219,4 @@ def merge_scans(inputs: Sequence[ScanInput], *, initial_poses: Sequence[np.ndarr
         world_from_file[i] = scans[k].turntable_from_camera @ frames.invert(inputs[i].file_from_camera)
     log.info("merge: %d of %d scans merged, voxel %.2f mm, %d triangles, genus %s; %.1f s", len(kept), len(inputs),
              voxel * 1e3, len(mesh.triangles), mesh.stats.genus, timings["total"])
-    result = MergeResult(names, world_from_file, left_out, glob, refinement, mesh, voxel, timings)
-    result._kept = kept
-    return result
+    return MergeResult(names, world_from_file, left_out, glob, refinement, mesh, voxel, timings, kept)

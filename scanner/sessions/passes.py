@@ -65,11 +65,11 @@ def add_pass(session_path: str | Path, *, progress: bool = True, rig: Rig | None
     return start_scan(rig_path, folder, method=parent.manifest.method, views=views, progress=progress, rig=rig)
 
 
-def reconstruct_passes(session: Session | str | Path, *, progress: bool = True) -> dict:
+def reconstruct_passes(session: Session | str | Path, *, first=None, progress: bool = True) -> dict:
     """Register every pass to the first and fuse them (no platform closure); writes ``mesh_passes.ply``.
 
-    Each pass is reconstructed first if it has no range scans yet. Returns the record also written
-    to ``passes.json``.
+    Every pass is reconstructed (``first``: the session's own reconstruction, if already done).
+    Returns the record also written to ``passes.json``.
     """
     if not isinstance(session, Session):
         session = Session(session)
@@ -77,7 +77,7 @@ def reconstruct_passes(session: Session | str | Path, *, progress: bool = True) 
     if not folders:
         raise ScannerError(f"{session.path} has no further passes (pass_2/, ...); add one with "
                            f"'scanner scan --resume {session.path} --new-pass'")
-    results = [reconstruct_session(session, progress=progress)]
+    results = [first if first is not None else reconstruct_session(session, progress=progress)]
     for folder in folders:
         results.append(reconstruct_session(Session(folder), progress=progress))
     kept, alignments = register_passes([r.scans for r in results])
