@@ -22,7 +22,9 @@
    = overlap) joins the scans through their most reliable alignments; the
    poses follow by chaining along it from the largest component's first scan.
    Scans in no component with it overlap nothing reliably: they are named and
-   left out (:attr:`GlobalRegistration.left_out`), not forced in.
+   left out (:attr:`GlobalRegistration.left_out`), not forced in. (When only
+   the most similar pairs were tried and the accepted pairs fall into several
+   groups, more pairs between the groups are tried first.)
 
 The poses are then refined by multiway ICP and a pose graph
 (:func:`scanner.registration.multiview.register_views` with
@@ -183,13 +185,36 @@ def _features(scan: RangeScan, voxel_m: float, opt: GlobalOptions):
     return pcd, feature
 
 
+def _mean_descriptors(features: list) -> np.ndarray:
+    """Each scan's mean FPFH histogram, unit length: a cheap global descriptor."""
+    desc = np.stack([np.asarray(f.data).mean(axis=1) for f in features])
+    return desc / np.maximum(np.linalg.norm(desc, axis=1, keepdims=True), 1e-12)
+
+
+def _spanning_tree(n: int, accepted: list[PairAlignment]) -> set[frozenset[int]]:
+    """The maximum-overlap spanning forest of the accepted pairs."""
+    if not accepted:
+        return set()
+    weights = sparse.coo_matrix(([-(p.overlap + 1e-6) for p in accepted],
+                                 ([p.source for p in accepted], [p.target for p in accepted])), shape=(n, n))
+    tree = csgraph.minimum_spanning_tree(weights.tocsr()).tocoo()
+    return {frozenset((int(a), int(b))) for a, b in zip(tree.row, tree.col)}
+
+
+def _components(n: int, pairs: list[PairAlignment]) -> tuple[np.ndarray, int]:
+    """Each scan's group (joined by accepted pairs) and the largest group's label."""
+    acc = [p for p in pairs if p.accepted]
+    graph = sparse.coo_matrix((np.ones(len(acc)), ([p.source for p in acc], [p.target for p in acc])), shape=(n, n))
+    _, label = csgraph.connected_components(graph, directed=False)
+    return label, int(np.argmax(np.bincount(label))) if n else 0
+
+
 def _candidate_pairs(features: list, opt: GlobalOptions) -> list[tuple[int, int]]:
     n = len(features)
     everything = [(i, j) for i in range(n) for j in range(i + 1, n)]
     if n <= opt.all_pairs_up_to:
         return everything
-    desc = np.stack([np.asarray(f.data).mean(axis=1) for f in features])
-    desc /= np.maximum(np.linalg.norm(desc, axis=1, keepdims=True), 1e-12)
+    desc = _mean_descriptors(features)
     sim = desc @ desc.T
     np.fill_diagonal(sim, -np.inf)
     chosen: set[tuple[int, int]] = set()
@@ -262,28 +287,37 @@ def register_globally(scans: Sequence[RangeScan], *, options: GlobalOptions | No
     feats = [_features(s, voxel, opt) for s in scans]
     t1 = time.perf_counter()
     pairs: list[PairAlignment] = []
-    for i, j in _candidate_pairs([f for _, f in feats], opt):
-        (pi, fi), (pj, fj) = feats[i], feats[j]
-        if min(len(pi.points), len(pj.points)) < 10:
-            pairs.append(PairAlignment(j, i, np.eye(4), 0.0, float("inf"), False, reason="too few points"))
-            continue
-        t, overlap, residual = align_pair_globally(pj, pi, fj, fi, voxel_m=voxel, options=opt)
-        ok = overlap >= opt.min_overlap
-        reason = (f"overlap {overlap:.2f} >= {opt.min_overlap:.2f}" if ok
-                  else f"overlap {overlap:.2f} < {opt.min_overlap:.2f} (no reliable alignment)")
-        _log.info("global registration: %s -> %s: overlap %.2f, residual %.2f mm: %s", names[j], names[i],
-                  overlap, residual * 1e3, "accepted" if ok else "rejected")
-        pairs.append(PairAlignment(j, i, t, overlap, residual, ok, reason=reason))
+
+    def attempt(candidates) -> None:
+        for i, j in candidates:
+            (pi, fi), (pj, fj) = feats[i], feats[j]
+            if min(len(pi.points), len(pj.points)) < 10:
+                pairs.append(PairAlignment(j, i, np.eye(4), 0.0, float("inf"), False, reason="too few points"))
+                continue
+            t, overlap, residual = align_pair_globally(pj, pi, fj, fi, voxel_m=voxel, options=opt)
+            ok = overlap >= opt.min_overlap
+            reason = (f"overlap {overlap:.2f} >= {opt.min_overlap:.2f}" if ok
+                      else f"overlap {overlap:.2f} < {opt.min_overlap:.2f} (no reliable alignment)")
+            _log.info("global registration: %s -> %s: overlap %.2f, residual %.2f mm: %s", names[j], names[i],
+                      overlap, residual * 1e3, "accepted" if ok else "rejected")
+            pairs.append(PairAlignment(j, i, t, overlap, residual, ok, reason=reason))
+
+    attempt(_candidate_pairs([f for _, f in feats], opt))
+    label, main = _components(n, pairs)
+    if n > opt.all_pairs_up_to and (label != main).any():
+        # Only the most similar pairs were tried: join the other groups to the main one by trying
+        # more pairs between them, most similar first.
+        tried = {frozenset((p.source, p.target)) for p in pairs}
+        desc = _mean_descriptors([f for _, f in feats])
+        extra = [(min(i, j), max(i, j)) for i in np.flatnonzero(label != main) for j in np.flatnonzero(label == main)
+                 if frozenset((int(i), int(j))) not in tried]
+        extra.sort(key=lambda ij: -float(desc[ij[0]] @ desc[ij[1]]))
+        attempt([(int(i), int(j)) for i, j in extra[: 2 * opt.candidates_per_scan * int((label != main).sum())]])
+        label, main = _components(n, pairs)
     t2 = time.perf_counter()
 
     accepted = [p for p in pairs if p.accepted]
-    weights = sparse.coo_matrix(([-(p.overlap + 1e-6) for p in accepted],
-                                 ([p.source for p in accepted], [p.target for p in accepted])), shape=(n, n))
-    tree = csgraph.minimum_spanning_tree(weights.tocsr()).tocoo()
-    tree_pairs = {frozenset((int(a), int(b))) for a, b in zip(tree.row, tree.col)}
-    _, label = csgraph.connected_components(tree + tree.T, directed=False) if n else (0, np.zeros(0, int))
-    sizes = np.bincount(label, minlength=1) if n else np.zeros(1, int)
-    main = int(np.argmax(sizes)) if n else 0
+    tree_pairs = _spanning_tree(n, accepted)
     root = int(np.flatnonzero(label == main)[0]) if n else 0
     by_pair = {frozenset((p.source, p.target)): p for p in accepted}
     poses: list[np.ndarray | None] = [None] * n
@@ -312,6 +346,11 @@ def register_globally(scans: Sequence[RangeScan], *, options: GlobalOptions | No
                            frozenset((p.source, p.target)) in tree_pairs, p.reason) for p in pairs]
     left_out = [i for i in range(n) if poses[i] is None]
     for i in left_out:
+        group = [names[k] for k in np.flatnonzero(label == label[i]) if k != i]
+        if group:
+            _log.warning("global registration: %s overlaps only %s, which no reliable pair joins to the other "
+                         "scans: left out", names[i], ", ".join(group))
+            continue
         best = max((p for p in pairs if i in (p.source, p.target)), key=lambda p: p.overlap, default=None)
         detail = (f"best overlap {best.overlap:.2f} with {names[best.target if best.source == i else best.source]}"
                   if best is not None else "no pair tried")

@@ -79,6 +79,7 @@ as ``turntable_tilt_sigma_deg`` and ``turntable_sigma_m`` say.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import time
 from collections.abc import Sequence
@@ -219,7 +220,7 @@ class RegistrationOptions:
 
     def __post_init__(self) -> None:
         d = self.max_distances_m
-        if not d or any(b > a for a, b in zip(d, d[1:])) or min(d) <= 0:
+        if not d or any(b > a for a, b in itertools.pairwise(d)) or min(d) <= 0:
             raise ValueError(f"max_distances_m must be positive and non-increasing, got {d}")
         if self.graph not in ("ring", "overlap"):
             raise ValueError(f"graph must be 'ring' or 'overlap', got {self.graph!r}")
