@@ -21,6 +21,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from calibration.errors import ScannerError
+from scanner.fusion.meshing import compact
 from scanner.geometry.range_scan import RangeScan
 
 
@@ -58,5 +59,4 @@ def poisson_mesh(scans: Sequence[RangeScan], *, voxel_m: float, min_confidence: 
     t = np.asarray(mesh.triangles).astype(np.int64)
     d, _ = cKDTree(p).query(v, distance_upper_bound=trim_distance_factor * voxel_m)
     near = np.isfinite(d)
-    t = t[near[t].all(axis=1)]
-    return v, t
+    return compact(v, t[near[t].all(axis=1)])
