@@ -14,6 +14,7 @@ from pathlib import Path
 
 from calibration.errors import ScannerError
 from scanner.commands.args import int_at_least
+from scanner.commands.view import add_view_options, live_view
 
 NAME = "scan"
 
@@ -39,6 +40,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "fused, underside included (SESSION/mesh_passes.ply)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_view_options(p)
     return p
 
 
@@ -47,10 +49,6 @@ def _resume_command(session: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from drivers.errors import DeviceError
-    from scanner.sessions.capture import CaptureFault
-    from scanner.sessions.start import resume_scan, start_scan
-
     if args.rig is not None and args.out is None:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
     if args.resume is not None and args.out is not None:
@@ -58,13 +56,27 @@ def run(args: argparse.Namespace) -> int:
     if args.new_pass and args.resume is None:
         raise ScannerError("--new-pass adds a pass to an existing session: give --resume SESSION")
     session_path = args.resume if args.resume is not None else args.out
+    from scanner.progress.terminal import shown
+
+    with live_view(args, session_path) as live, shown(not args.no_progress):
+        code = _scan(args, session_path)
+        if live is not None and code:
+            live.finish(f"stopped (exit status {code})")
+    return code
+
+
+def _scan(args: argparse.Namespace, session_path: Path) -> int:
+    from drivers.errors import DeviceError
+    from scanner.sessions.capture import CaptureFault
+    from scanner.sessions.start import resume_scan, start_scan
+
     previous = signal.getsignal(signal.SIGTERM)
 
     def on_term(signum, frame):
         raise Terminated()
 
     signal.signal(signal.SIGTERM, on_term)
-    progress = not args.no_progress
+    progress = not args.no_progress or args.view
     try:
         if args.new_pass:
             from scanner.sessions.folder import Session

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
@@ -30,6 +29,7 @@ from scanner.fusion.topology import remove_small_handles
 from scanner.fusion.tsdf import TsdfVolume
 from scanner.fusion.weights import WeightOptions, fusion_weights
 from scanner.geometry.range_scan import RangeScan
+from scanner.progress.events import task
 from scanner.registration.multiview import RegistrationOptions, RegistrationResult, register_views
 
 log = logging.getLogger(__name__)
@@ -117,33 +117,46 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
          timings: dict[str, list[float]] | None = None):
     """Stage 3: fusion (confidence-weighted TSDF, or screened Poisson) and meshing."""
     if options.method == "poisson":
-        weights = [fusion_weights(s, options=options.weights) for s in scans]
-        v, f = poisson_mesh(scans, voxel_m=options.voxel_m, weights=weights)
+        with task("fusion", "fusing the views (screened Poisson)", total=1, unit="step", enabled=progress) as bar:
+            weights = [fusion_weights(s, options=options.weights) for s in scans]
+            v, f = poisson_mesh(scans, voxel_m=options.voxel_m, weights=weights)
+            bar.advance()
     else:
         volume = TsdfVolume(voxel_m=options.voxel_m)
-        for scan in tqdm(scans, desc="fuse", unit="view", disable=not progress, leave=False):
-            t0 = time.perf_counter()
-            volume.integrate(scan, fusion_weights(scan, options=options.weights))
-            if timings is not None:
-                timings.setdefault("integrate", []).append(time.perf_counter() - t0)
-        v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
-    if len(f) == 0:
-        raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
-                           "check the calibration and that the object is lit")
-    v, f, _ = meshing.remove_small_components(v, f, min_area_fraction=options.min_component_fraction)
-    if options.close_on_platform:
-        # Coarse volumes end their surface further above the platform: allow a few voxels.
-        rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
-        v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
-        log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
-    mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
-                              max_hole_radius_m=options.max_hole_radius_m)
-    if options.max_handle_loop_voxels is not None and mesh.stats.genus:
-        before = mesh.stats.genus
-        v, f, removed = remove_small_handles(mesh.vertices, mesh.triangles,
-                                             max_loop_m=options.max_handle_loop_voxels * options.voxel_m)
-        if removed:
-            mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
-                                      max_hole_radius_m=options.max_hole_radius_m)
-            log.info("topology: %d spurious handle(s) removed, genus %d -> %s", removed, before, mesh.stats.genus)
+        with task("fusion", "fusing the views (TSDF)", total=len(scans), unit="view", enabled=progress) as bar:
+            for scan in scans:
+                t0 = time.perf_counter()
+                volume.integrate(scan, fusion_weights(scan, options=options.weights))
+                if timings is not None:
+                    timings.setdefault("integrate", []).append(time.perf_counter() - t0)
+                bar.advance()
+    with task("meshing", "meshing", total=5, unit="step", enabled=progress) as bar:
+        if options.method != "poisson":
+            bar.update(step="marching cubes")
+            v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
+        if len(f) == 0:
+            raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
+                               "check the calibration and that the object is lit")
+        bar.advance(step="small pieces")
+        v, f, _ = meshing.remove_small_components(v, f, min_area_fraction=options.min_component_fraction)
+        bar.advance(step="closing on the platform")
+        if options.close_on_platform:
+            # Coarse volumes end their surface further above the platform: allow a few voxels.
+            rim_m = max(options.max_rim_height_m, 6 * options.voxel_m)
+            v, f, closed = close_on_platform(v, f, platform_z_m=0.0, max_rim_height_m=rim_m)
+            log.info("bottom rim %s on the platform", "closed" if closed else "not closed")
+        bar.advance(step="clean-up")
+        mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+                                  max_hole_radius_m=options.max_hole_radius_m)
+        bar.advance(step="topology")
+        if options.max_handle_loop_voxels is not None and mesh.stats.genus:
+            before = mesh.stats.genus
+            v, f, removed = remove_small_handles(mesh.vertices, mesh.triangles,
+                                                 max_loop_m=options.max_handle_loop_voxels * options.voxel_m)
+            if removed:
+                mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+                                          max_hole_radius_m=options.max_hole_radius_m)
+                log.info("topology: %d spurious handle(s) removed, genus %d -> %s", removed, before,
+                         mesh.stats.genus)
+        bar.advance(step="done")
     return mesh
