@@ -10,30 +10,15 @@ import pytest
 from scanner.registration.turntable_prior import turntable_prior
 from scanner.sessions.reconstruct import registration_options
 from scanner.sessions.start import start_scan
-
-RIG = """
-[camera]
-backend = "sim"
-[projector]
-backend = "sim"
-[turntable]
-backend = "sim"
-[scan]
-views = 2
-[sim]
-camera_width = 64
-seed = 1
-[sim.options]
-angle_error_std_deg = {sigma}
-backlash_deg = {backlash}
-"""
+from tests.scanner.sessions.test_session import write_rig
 
 
 def test_two_rigs_whose_simulator_sigmas_differ_get_the_same_registration_options(tmp_path):
     options = []
     for k, (sigma, backlash) in enumerate([(0.01, 0.0), (0.5, 0.3)]):
-        rig = tmp_path / f"rig{k}.toml"
-        rig.write_text(RIG.format(sigma=sigma, backlash=backlash))
+        folder = tmp_path / f"rig{k}"
+        folder.mkdir()
+        rig = write_rig(folder, views=2, extra=f"[sim.options]\nangle_error_std_deg = {sigma}\nbacklash_deg = {backlash}")
         session = start_scan(rig, tmp_path / f"S{k}", progress=False).session
         assert session.manifest.turntable_repeatability_deg is None      # not the simulator's figure
         options.append(registration_options(session))
