@@ -58,6 +58,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                            "frames that colour them and each calibration view's white frame; enough to resume "
                            "and to reprocess from the range scans), all (to decode again with other options), "
                            "none")
+    demo.add_argument("--passes", type=int_at_least(1), default=1,
+                      help="turntable passes (default 1); from the second on the simulated operator lays the "
+                           "object down, and the passes are registered to each other and fused, underside "
+                           "included, without closing the bottom on the platform")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -88,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
                           rig_options=name_values(args.rig_option, option="--rig-option"),
                           method_options=name_values(args.method_option, option="--method-option"),
                           register=False if args.no_registration else None, true_calibration=args.true_calibration,
-                          quick=args.quick, keep_frames=args.keep_frames)
+                          quick=args.quick, keep_frames=args.keep_frames, passes=args.passes)
     with live_view(args, args.out), shown(not args.no_progress):
         report = run_demo(options)
         _print_summary(args, report)
