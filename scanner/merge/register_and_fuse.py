@@ -25,7 +25,10 @@ from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from scanner.fusion import meshing
 from scanner.fusion.platform_closure import close_on_platform
+from scanner.fusion.poisson import poisson_mesh
+from scanner.fusion.topology import remove_small_handles
 from scanner.fusion.tsdf import TsdfVolume
+from scanner.fusion.weights import WeightOptions, fusion_weights
 from scanner.geometry.range_scan import RangeScan
 from scanner.io.srgb import linear_to_srgb8
 from scanner.progress.events import task
@@ -58,6 +61,14 @@ class ReconstructOptions:
         is closed on the platform.
     max_hole_radius_m : float or None
         Other holes up to this radius are filled (None: leave them open).
+    method : {"tsdf", "poisson"}
+        Confidence-weighted TSDF fusion (Curless & Levoy) or screened Poisson.
+    weights : WeightOptions
+        The per-pixel fusion weights (:mod:`scanner.fusion.weights`).
+    max_handle_loop_voxels : float or None
+        Handles of the mesh whose shortest loop is at most this many voxels long are
+        spurious (fusion noise across a thin gap) and are cut and capped
+        (:mod:`scanner.fusion.topology`); None keeps every handle.
 
     Larger openings are left open on purpose: a surface invented over a large
     unseen region (the underside of an overhang) would be watertight but
@@ -71,6 +82,9 @@ class ReconstructOptions:
     close_on_platform: bool = True
     max_rim_height_m: float = 0.015
     max_hole_radius_m: float | None = 0.03
+    method: str = "tsdf"
+    weights: WeightOptions = field(default_factory=WeightOptions)
+    max_handle_loop_voxels: float | None = 12.0
 
 
 @dataclass(eq=False)
@@ -104,18 +118,26 @@ def register(session: Path, scans: list[RangeScan], options: ReconstructOptions)
 
 def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool = True,
          timings: dict[str, list[float]] | None = None):
-    """Stage 3: TSDF fusion and meshing; vertex colours when the scans have colour."""
-    volume = TsdfVolume(voxel_m=options.voxel_m, colour=any(s.colour is not None for s in scans))
-    with task("fusion", "fusing the views (TSDF)", total=len(scans), unit="view", enabled=progress) as bar:
-        for scan in scans:
-            t0 = time.perf_counter()
-            volume.integrate(scan)
-            if timings is not None:
-                timings.setdefault("integrate", []).append(time.perf_counter() - t0)
+    """Stage 3: fusion (confidence-weighted TSDF, or screened Poisson) and meshing; vertex colours when the
+    scans have colour (TSDF only)."""
+    if options.method == "poisson":
+        with task("fusion", "fusing the views (screened Poisson)", total=1, unit="step", enabled=progress) as bar:
+            weights = [fusion_weights(s, options=options.weights) for s in scans]
+            v, f = poisson_mesh(scans, voxel_m=options.voxel_m, weights=weights)
             bar.advance()
-    with task("meshing", "meshing", total=4, unit="step", enabled=progress) as bar:
-        bar.update(step="marching cubes")
-        v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
+    else:
+        volume = TsdfVolume(voxel_m=options.voxel_m, colour=any(s.colour is not None for s in scans))
+        with task("fusion", "fusing the views (TSDF)", total=len(scans), unit="view", enabled=progress) as bar:
+            for scan in scans:
+                t0 = time.perf_counter()
+                volume.integrate(scan, fusion_weights(scan, options=options.weights))
+                if timings is not None:
+                    timings.setdefault("integrate", []).append(time.perf_counter() - t0)
+                bar.advance()
+    with task("meshing", "meshing", total=5, unit="step", enabled=progress) as bar:
+        if options.method != "poisson":
+            bar.update(step="marching cubes")
+            v, f = volume.extract_mesh(weight_threshold=options.weight_threshold)
         if len(f) == 0:
             raise ScannerError("fusion produced an empty surface: the views do not agree or saw too little; "
                                "check the calibration and that the object is lit")
@@ -130,7 +152,17 @@ def fuse(scans: list[RangeScan], options: ReconstructOptions, *, progress: bool 
         bar.advance(step="clean-up")
         mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
                                   max_hole_radius_m=options.max_hole_radius_m)
-        if volume.colour:
+        bar.advance(step="topology")
+        if options.max_handle_loop_voxels is not None and mesh.stats.genus:
+            before = mesh.stats.genus
+            v, f, removed = remove_small_handles(mesh.vertices, mesh.triangles,
+                                                 max_loop_m=options.max_handle_loop_voxels * options.voxel_m)
+            if removed:
+                mesh = meshing.clean_mesh(v, f, min_area_fraction=options.min_component_fraction,
+                                          max_hole_radius_m=options.max_hole_radius_m)
+                log.info("topology: %d spurious handle(s) removed, genus %d -> %s", removed, before,
+                         mesh.stats.genus)
+        if options.method != "poisson" and volume.colour:
             mesh.colours = vertex_colours(volume, mesh.vertices)
         bar.advance(step="done")
     return mesh
