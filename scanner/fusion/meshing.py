@@ -145,6 +145,26 @@ def _triangle_components(triangles: np.ndarray, n_vertices: int) -> tuple[int, n
     return len(used), tri_label
 
 
+def _surface_pieces(triangles: np.ndarray) -> tuple[int, np.ndarray]:
+    """Number of surface pieces (triangles joined by shared *edges*) and each triangle's piece label.
+
+    Unlike :func:`_triangle_components`, a piece that touches another at one vertex only (a
+    pinch: marching cubes and hole filling leave tiny closed bubbles hanging off a surface like
+    that) is a piece of its own, as :func:`surface_topology` counts it.
+    """
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    nt = len(t)
+    if nt == 0:
+        return 0, np.zeros(0, np.int64)
+    sides = np.stack([t, np.roll(t, -1, axis=1)], axis=-1).reshape(-1, 2)
+    key = np.minimum(sides[:, 0], sides[:, 1]) * (int(t.max()) + 1) + np.maximum(sides[:, 0], sides[:, 1])
+    order = np.argsort(key, kind="stable")
+    same = key[order][1:] == key[order][:-1]          # consecutive sides of one edge: join their triangles
+    a, b = order[:-1][same] // 3, order[1:][same] // 3
+    graph = sparse.coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(nt, nt))
+    return csgraph.connected_components(graph, directed=False)
+
+
 def compact(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop degenerate triangles and vertices no triangle uses; renumber."""
     v, t = _as_arrays(vertices, triangles)
@@ -201,7 +221,10 @@ def signed_volume(vertices: np.ndarray, triangles: np.ndarray) -> float:
 
 def remove_small_components(vertices: np.ndarray, triangles: np.ndarray, *,
                             min_area_fraction: float = 0.05) -> tuple[np.ndarray, np.ndarray, int]:
-    """Keep only connected pieces with at least ``min_area_fraction`` of the largest piece's area.
+    """Keep only surface pieces with at least ``min_area_fraction`` of the largest piece's area.
+
+    Pieces are joined by shared edges (:func:`_surface_pieces`), so a small closed bubble
+    pinched onto the surface at one vertex is dropped too.
 
     Returns
     -------
@@ -213,7 +236,7 @@ def remove_small_components(vertices: np.ndarray, triangles: np.ndarray, *,
     v, t = _as_arrays(vertices, triangles)
     if t.size == 0:
         return v[:0], t, 0
-    n, labels = _triangle_components(t, len(v))
+    n, labels = _surface_pieces(t)
     areas = np.bincount(labels, weights=triangle_areas(v, t), minlength=n)
     keep = areas >= min_area_fraction * areas.max()
     v, t = compact(v, t[keep[labels]])

@@ -35,11 +35,12 @@ def load_reconstruction(work: Path) -> tuple[list[RangeScan], list[RangeScan], n
     return scans, registered, np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
 
 
-def self_consistency(work: Path, *, gate_m: float = 0.002, tolerance_m: float = 0.003,
-                     platform_band_m: float = 0.003) -> dict:
+def self_consistency(work: Path, *, gate_m: float = 0.01, lateral_gate_m: float = 0.001,
+                     tolerance_m: float = 0.003, platform_band_m: float = 0.003) -> dict:
     """The figures (JSON-ready) of the reconstruction in ``work``.
 
-    ``gate_m``: two views overlap where their points are this close (see
+    ``gate_m``, ``lateral_gate_m``: the search radius for a point of the other view and how far
+    beside it (in its tangent plane) a point may lie and still count as the same surface (see
     :func:`~scanner.geometry.scan_agreement.pair_agreement`); ``tolerance_m``: mesh further than
     this from every measured point is unsupported; ``platform_band_m``: unsupported surface
     lower than this is counted as the closure on the platform.
@@ -49,12 +50,14 @@ def self_consistency(work: Path, *, gate_m: float = 0.002, tolerance_m: float = 
     low = v[t].mean(axis=1)[:, 2] < platform_band_m
     bottom, _ = unsupported_area(v, t[low], registered, tolerance_m=tolerance_m) if low.any() else (0.0, 0.0)
     stats = mesh_stats(v, t).to_dict()
+    gates = {"gate_m": gate_m, "lateral_gate_m": lateral_gate_m}
     return {
         "points": int(sum(s.count for s in scans)), "range_scans": len(scans), "gate_mm": gate_m * 1000,
-        "half_turn": {"turntable": half_turn_agreement(scans, gate_m=gate_m).to_dict(),
-                      "registered": half_turn_agreement(registered, gate_m=gate_m).to_dict()},
-        "far_views_90deg": {"turntable": far_view_agreement(scans, gate_m=gate_m).to_dict(),
-                            "registered": far_view_agreement(registered, gate_m=gate_m).to_dict()},
+        "lateral_gate_mm": lateral_gate_m * 1000,
+        "half_turn": {"turntable": half_turn_agreement(scans, **gates).to_dict(),
+                      "registered": half_turn_agreement(registered, **gates).to_dict()},
+        "far_views_90deg": {"turntable": far_view_agreement(scans, **gates).to_dict(),
+                            "registered": far_view_agreement(registered, **gates).to_dict()},
         "mesh": stats,
         "unsupported": {"tolerance_mm": tolerance_m * 1000, "area_cm2": round(area * 1e4, 3),
                         "share": round(share, 4), "on_platform_cm2": round(bottom * 1e4, 3),

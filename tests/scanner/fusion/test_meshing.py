@@ -47,6 +47,23 @@ def test_small_floating_pieces_are_removed():
     np.testing.assert_allclose(np.linalg.norm(kept_v, axis=1), RADIUS_M, rtol=1e-9)
 
 
+def test_a_small_bubble_pinched_onto_the_surface_at_one_vertex_is_removed():
+    # Marching cubes leaves such bubbles (a few triangles, closed) sharing one vertex with the surface:
+    # one piece by vertices, two surfaces by edges (Euler characteristic 4, not 2).
+    v1, t1 = _sphere()
+    top = int(np.argmax(v1[:, 2]))
+    v2, t2 = _sphere(radius=0.002, centre=v1[top] + (0.0, 0.0, 0.002), resolution=4)
+    t2 = t2 + len(v1)
+    t2[t2 == len(v1) + int(np.argmin(v2[:, 2]))] = top               # the bubble's lowest vertex is the top one
+    vertices, triangles = np.vstack([v1, v2]), np.vstack([t1, t2])
+    stats = mesh_stats(vertices, triangles)
+    assert stats.components == 1 and stats.watertight and stats.euler_characteristic == 4
+    kept_v, kept_t, removed = remove_small_components(vertices, triangles, min_area_fraction=0.05)
+    assert removed == 1 and len(kept_t) == len(t1)
+    kept = mesh_stats(kept_v, kept_t)
+    assert kept.watertight and kept.euler_characteristic == 2 and kept.genus == 0
+
+
 def test_a_mesh_with_a_hole_becomes_watertight_with_outward_normals():
     vertices, triangles = _without_cap(*_sphere(), z_above=0.04)  # hole of radius 30 mm
     before = mesh_stats(vertices, triangles)

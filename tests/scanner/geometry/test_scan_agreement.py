@@ -24,12 +24,33 @@ def _plane_scan(depth_m: float, angle_deg: float, *, flip: bool = False) -> Rang
     return RangeScan(pts, valid, np.ones(CAMERA.shape, np.float32), normals, CAMERA, np.eye(4), angle_deg)
 
 
+def _shifted(*, x: float = 0.0, z: float = 0.0) -> np.ndarray:
+    pose = np.eye(4)
+    pose[0, 3], pose[2, 3] = x, z
+    return pose
+
+
 def test_a_known_offset_is_measured_whatever_the_gate():
     a, b = _plane_scan(0.5, 0.0), _plane_scan(0.5004, 180.0)
     for gate in (0.001, 0.002, 0.005):
         agr = pair_agreement(a, b, gate_m=gate)
         assert agr.overlap_fraction > 0.99
         assert abs(agr.median_m - 0.0004) < 2e-5 and abs(agr.p90_m - 0.0004) < 2e-5
+
+
+def test_an_offset_beyond_the_sample_spacing_is_measured_in_full():
+    # 3 mm off, points 5 mm apart: a Euclidean 3 mm gate would see no overlap (or cut the distances off).
+    a, b = _plane_scan(0.5, 0.0), _plane_scan(0.5, 180.0).with_pose(_shifted(z=0.003))
+    for gate in (0.005, 0.01, 0.02):
+        agr = pair_agreement(a, b, gate_m=gate)
+        assert agr.overlap_fraction > 0.95 and abs(agr.median_m - 0.003) < 5e-5
+
+
+def test_a_patch_beside_the_other_views_is_no_overlap():
+    # Shifted sideways by 40 of its 80 columns (the points are 5 mm apart) and 1 mm along the normal.
+    a, b = _plane_scan(0.5, 0.0), _plane_scan(0.5, 180.0).with_pose(_shifted(x=0.2, z=0.001))
+    agr = pair_agreement(a, b, gate_m=0.02)
+    assert abs(agr.overlap_fraction - 0.5) < 0.02 and abs(agr.median_m - 0.001) < 5e-5
 
 
 def test_the_other_face_of_a_thin_part_is_not_taken_for_the_same_surface():
