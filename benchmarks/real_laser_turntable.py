@@ -92,7 +92,6 @@ def main() -> int:
             "platform_normal_vs_axis_deg": round(tt["platform_normal_angle_deg"], 4), "sense": tt["sense"],
             "marker_size_mm": tt["marker_size_mm"], "marker_scale_factor": tt.get("scale_factor"),
             "angle_error_rms_deg": round(tt["angle_error_rms_deg"], 4),
-            "markers_half_turn": tt["check_on_scan_frames"]["half_turn"],
             "markers_adjacent": tt["check_on_scan_frames"]["adjacent"],
             **figures,
             "registration_largest_correction": _largest_correction(rec.registration),

@@ -201,6 +201,13 @@ class MarkerLayout:
         return MarkerLayout(self.size_m * factor, {i: c * factor for i, c in self.centres.items()},
                             dict(self.angles_rad))
 
+    @classmethod
+    def from_description(cls, size_mm: float, description: Mapping[str, Mapping]) -> MarkerLayout:
+        """The layout :meth:`describe` wrote (with the markers' side in mm), as a rig calibration keeps it."""
+        return cls(float(size_mm) / 1000.0,
+                   {int(i): np.asarray(d["centre_mm"], float) / 1000.0 for i, d in description.items()},
+                   {int(i): float(np.deg2rad(d["angle_deg"])) for i, d in description.items()})
+
     def describe(self) -> dict:
         """JSON-ready: per marker id, its centre in mm and its rotation in degrees."""
         return {str(i): {"centre_mm": [round(float(v) * 1000, 2) for v in self.centres[i]],

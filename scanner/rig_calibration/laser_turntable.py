@@ -196,7 +196,7 @@ def calibrate_laser_turntable(board_images: Sequence[Path], laser_images: Sequen
     t3 = time.perf_counter()
     quality = {"camera": {**intrinsics.quality(), "board": board.spec},
                "laser": [f.quality() for f in fits],
-               "turntable": {**result.quality(), **scale_info},
+               "turntable": {**result.quality(), **scale_info, "marker_dictionary": options.marker_dictionary},
                "timings_s": {"camera": round(t1 - t0, 2), "laser": round(t2 - t1, 2), "turntable": round(t3 - t2, 2)}}
     calibration = RigCalibration(camera=camera, camera_from_base=result.axis.camera_from_base, source="estimated",
                                  laser_planes=[f.plane for f in fits], quality=quality)
