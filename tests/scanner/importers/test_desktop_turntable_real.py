@@ -6,17 +6,20 @@ are estimated here from the capture's own calibration images (40 of its 121 lase
 the test short); nothing of that project's ``stored_calib`` is used but as a comparison.
 
 The figures pinned below were measured with this very configuration (``benchmarks/
-real_laser_turntable.py --laser-views 40``); each bound is about twice the measurement.
+real_laser_turntable.py --laser-views 40 --voxel-mm 1``, the voxel ``scanner import`` suggests);
+each bound is about twice the measurement.
 
 Half a turn: one laser and one camera see almost every surface point once per revolution (lit
 by the sheet where it is in front of the axis), so range scans half a turn apart share almost
-no surface (0.2% of their points within 2 mm, normals alike): on the object that agreement is
-no figure of accuracy. What every view sees is the platform: the markers the object leaves
-visible in the scan frames (frames the calibration did not use; those showing three markers)
-put their corners in the turntable frame through the calibrated axis and the reported angles,
-and frames half a turn apart agree to 0.66 mm (median), 2.1 mm (90th percentile), against 0.23 /
-0.74 mm one step apart (one marker pose's noise); the spread is mostly around the axis (the
-stepper's angles drift by +-0.3 deg over the turn).
+no surface (0.14% of their points, upward faces on the top of the head): on the object that
+agreement is a figure of a few hundred points. What every view sees is the platform: the markers
+the object leaves visible in the scan frames (frames the calibration did not use; those showing
+three markers) put their corners in the turntable frame through the calibrated axis and the
+reported angles, then registration's correction of the nearest range scan; frames half a turn
+apart agree to 0.63 mm (median; 0.65 mm before registration), 2.1 mm (90th percentile), against
+0.23 / 0.74 mm one step apart (one marker pose's noise); the spread is mostly around the axis
+(the stepper's angles drift by +-0.3 deg over the turn, which registration between neighbouring
+sectors cannot see).
 Skipped when ``../shared/data`` is absent.
 """
 
@@ -27,10 +30,11 @@ import json
 
 import pytest
 
+from scanner.commands.import_ import suggested_voxel_mm
 from scanner.importers import import_capture
 from scanner.sessions.consistency import self_consistency
 from scanner.sessions.folder import Session
-from scanner.sessions.reconstruct import reconstruct_session
+from scanner.sessions.reconstruct import default_options, reconstruct_session
 from tests.paths import SHARED_DATA
 
 DATA = SHARED_DATA / "laser" / "desktop_turntable"
@@ -42,8 +46,11 @@ pytestmark = [pytest.mark.skipif(not DATA.is_dir(), reason="real data folder ../
 def imported(tmp_path_factory):
     out = tmp_path_factory.mktemp("desktop") / "session"
     result = import_capture(DATA, out, options={"laser_views": "40"})
-    reconstruct_session(out, progress=False)
-    return result, Session(out), self_consistency(out)
+    session = Session(out)
+    voxel_mm = suggested_voxel_mm(session.calibration)
+    assert voxel_mm == 1.0
+    reconstruct_session(session, options=default_options(session, voxel_m=voxel_mm / 1000), progress=False)
+    return result, session, self_consistency(out)
 
 
 def test_the_capture_calibrates_with_this_projects_estimators(imported):
@@ -68,26 +75,38 @@ def test_the_axis_holds_on_the_scan_frames_markers(imported):
     assert half["radial_mad_mm"] < 0.4 and half["tangential_mad_mm"] < 1.0            # 0.20 / 0.48 mm
 
 
+def test_markers_half_a_turn_apart_agree_within_a_millimetre_after_registration(imported):
+    markers = imported[2]["markers_half_turn"]
+    assert markers["frames_with_markers"] > 110                                        # 144
+    before, after = markers["turntable"], markers["registered"]
+    assert after["pairs"] > 40 and after["corners"] > 300                              # 57 pairs, 456 corners
+    assert after["median_mm"] < 1.0 and after["p90_mm"] < 4.2                          # 0.63 / 2.09 mm
+    assert after["median_mm"] < 1.1 * before["median_mm"]                              # 0.65 mm before
+    assert after["radial_mad_mm"] < 0.4 and after["tangential_mad_mm"] < 0.9           # 0.19 / 0.45 mm
+
+
 def test_one_closed_mesh_and_what_was_made_up(imported):
     _, _, figures = imported
     mesh = figures["mesh"]
+    # One closed surface of genus 0 (scanner/fusion/topology: Euler characteristic 2 on one piece).
     assert mesh["watertight"] and mesh["components"] == 1
-    assert 200e-6 < mesh["volume_m3"] < 300e-6                                         # 250 cm^3
+    assert mesh["euler_characteristic"] == 2 and mesh["genus"] == 0
+    assert 200e-6 < mesh["volume_m3"] < 300e-6                                         # 248 cm^3
     assert figures["points"] > 60_000                                                  # 125,775
     made_up = figures["unsupported"]
-    # The underside of the block is the closure on the platform (44 cm^2); elsewhere 7 cm^2 of fills.
-    assert 30 < made_up["on_platform_cm2"] < 60 and made_up["elsewhere_cm2"] < 14
-    assert made_up["share"] < 0.3                                                      # 17%
+    # The underside of the block is the closure on the platform (44 cm^2); elsewhere 4.5 cm^2 of fills.
+    assert 30 < made_up["on_platform_cm2"] < 60 and made_up["elsewhere_cm2"] < 9
+    assert made_up["share"] < 0.3                                                      # 16%
 
 
 def test_views_half_a_turn_apart_share_almost_no_surface(imported):
     _, _, figures = imported
     for poses in ("turntable", "registered"):
         half = figures["half_turn"][poses]
-        assert half["pairs"] == 8 and half["overlap_fraction"] < 0.01                  # 0.22%
-        assert half["median_mm"] < 0.5 and half["p90_mm"] < 1.7                        # 0.24 / 0.85 mm at 2 mm
+        assert half["pairs"] == 8 and half["overlap_fraction"] < 0.003                 # 0.14%
+        assert half["median_mm"] < 0.3 and half["p90_mm"] < 4.7                        # 0.13-0.14 / 2.3 mm
         far = figures["far_views_90deg"][poses]
-        assert far["median_mm"] < 0.77 and far["p90_mm"] < 2.3                         # 0.38 / 1.14 mm
+        assert far["median_mm"] < 1.15 and far["p90_mm"] < 6.8                         # 0.57 / 3.4 mm
 
 
 def test_frames_are_the_sources_bytes(imported):
