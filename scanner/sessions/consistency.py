@@ -3,8 +3,10 @@
 Read from what ``scanner reconstruct`` left in the work folder (``scans/``, ``poses.json``,
 ``mesh.ply``): how many points, how views half a turn apart (and views far apart) agree where
 they see the same surface (:mod:`scanner.geometry.scan_agreement`), with the turntable's poses
-and with the registered ones, and how much of the mesh no measurement supports (closed on the
-platform, filled holes), with the mesh's own statistics.
+and with the registered ones; where the turntable axis was found from platform markers, how
+the markers in the session's own frames agree half a turn apart, before and after registration
+(:func:`marker_agreement`: what a one-laser turntable sees twice); and how much of the mesh no
+measurement supports (closed on the platform, filled holes), with the mesh's own statistics.
 """
 
 from __future__ import annotations
