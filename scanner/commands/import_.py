@@ -45,6 +45,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from calibration.rig_calibration import RigCalibration
     from scanner.importers import import_capture
+    from scanner.importers.base import suggested_voxel_mm
     from scanner.progress.terminal import shown
 
     calibration = RigCalibration.load(args.calibration) if args.calibration is not None else None
@@ -73,15 +74,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"  checked on the scan frames' markers: corners half a turn apart agree to "
                   f"{half['median_mm']:.2f} mm (median), {half['p90_mm']:.2f} mm (90th percentile)")
     voxel_mm = suggested_voxel_mm(session.calibration)
-    print(f"reconstruct it with: scanner reconstruct {session.path} --voxel-mm {voxel_mm:g}  "
-          f"(1.5 camera pixels at the axis; thin parts need it)")
+    print(f"reconstruct it with: scanner reconstruct {session.path}  (voxel {voxel_mm:g} mm: 1.5 camera pixels "
+          f"at the axis, the session's default; thin parts need it)")
     return 0
-
-
-def suggested_voxel_mm(calibration) -> float:
-    """A fusion voxel of about 1.5 camera pixels' footprint at the turntable axis, to 0.5 mm."""
-    import numpy as np
-
-    distance_m = float(np.linalg.norm(calibration.camera_from_base[:3, 3]))
-    footprint_mm = distance_m / float(calibration.camera.K[0, 0]) * 1000.0
-    return float(np.clip(np.round(1.5 * footprint_mm * 2) / 2, 0.5, 4.0))

@@ -142,12 +142,26 @@ def planned_stations(plan: ImportPlan) -> list[Station]:
     return planned
 
 
+def suggested_voxel_mm(calibration: RigCalibration) -> float:
+    """A fusion voxel of about 1.5 camera pixels' footprint at the turntable axis, to 0.5 mm.
+
+    An imported session records it (``devices["import"]["voxel_mm"]`` of its manifest) and
+    ``scanner reconstruct`` takes it as the default: the default from the camera's width alone
+    (2 mm at 640 px) is made for the simulated rig's distance, and on the desktop turntable's
+    webcam (0.42 m away) it joins the ears, tail and head into spurious handles.
+    """
+    distance_m = float(np.linalg.norm(calibration.camera_from_base[:3, 3]))
+    footprint_mm = distance_m / float(calibration.camera.K[0, 0]) * 1000.0
+    return float(np.clip(np.round(1.5 * footprint_mm * 2) / 2, 0.5, 4.0))
+
+
 def _manifest(plan: ImportPlan) -> Manifest:
     method = get_method(plan.method, plan.method_options)
     stations = planned_stations(plan)
     devices = {"camera": {"backend": "imported", "driver": "none", "name": f"camera of the {plan.format} capture",
                           "resolution": list(plan.camera_size)},
-               "import": {"format": plan.format, "source": str(plan.source)}}
+               "import": {"format": plan.format, "source": str(plan.source),
+                          "voxel_mm": suggested_voxel_mm(plan.calibration)}}
     software = {"scanner": __version__, "python": platform.python_version(), "numpy": np.__version__,
                 "opencv": cv2.__version__}
     return Manifest(time.strftime("%Y-%m-%dT%H:%M:%S%z"), software, f"imported:{plan.source}", _rig_text(plan),

@@ -80,9 +80,15 @@ def registration_options(session: Session, calibration: RigCalibration | None = 
 
 def default_options(session: Session, *, voxel_m: float | None = None, register_views: bool = True
                     ) -> ReconstructOptions:
-    """The reconstruction options the demo uses, from the session's camera and its rig's calibration."""
+    """The reconstruction options the demo uses, from the session's camera and its rig's calibration.
+
+    The voxel: ``voxel_m``, else the one an imported session's manifest suggests
+    (``devices["import"]["voxel_mm"]``, from its calibration), else from the camera's width.
+    """
     m = session.manifest
-    options = ReconstructOptions(voxel_m=voxel_m or default_voxel_m(m.camera_size[0]))
+    suggested = (m.devices.get("import") or {}).get("voxel_mm")
+    voxel_m = voxel_m or (float(suggested) / 1000.0 if suggested else default_voxel_m(m.camera_size[0]))
+    options = ReconstructOptions(voxel_m=voxel_m)
     if not register_views:
         return replace(options, registration=None)
     return replace(options, registration=registration_options(session))

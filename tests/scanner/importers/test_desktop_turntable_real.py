@@ -30,7 +30,6 @@ import json
 
 import pytest
 
-from scanner.commands.import_ import suggested_voxel_mm
 from scanner.importers import import_capture
 from scanner.sessions.consistency import self_consistency
 from scanner.sessions.folder import Session
@@ -47,9 +46,8 @@ def imported(tmp_path_factory):
     out = tmp_path_factory.mktemp("desktop") / "session"
     result = import_capture(DATA, out, options={"laser_views": "40"})
     session = Session(out)
-    voxel_mm = suggested_voxel_mm(session.calibration)
-    assert voxel_mm == 1.0
-    reconstruct_session(session, options=default_options(session, voxel_m=voxel_mm / 1000), progress=False)
+    assert default_options(session).voxel_m == 0.001          # the voxel the import suggests (1.5 px at the axis)
+    reconstruct_session(session, progress=False)
     return result, session, self_consistency(out)
 
 

@@ -22,6 +22,7 @@ from calibration.rig_calibration import LaserPlane, RigCalibration
 from scanner.cli import main
 from scanner.importers import import_capture
 from scanner.sessions.folder import Session
+from scanner.sessions.reconstruct import default_options
 from scanner.sessions.rig_file import parse_rig_file
 
 STEPS = 48                  # the laser method wants 3 stops per sector (16 sectors)
@@ -89,6 +90,9 @@ def test_frames_are_copied_unchanged_and_the_source_is_only_read(source, calibra
     assert rig.scan.method == "laser" and dict(rig.scan.options)["channel"] == 1
     record = json.loads((out / "import.json").read_text())
     assert record["format"] == "desktop-turntable" and len(record["files"]) == STEPS
+    # The voxel reconstruct defaults to: 1.5 pixels' footprint at the axis (0.4 m / 60 px: 10 mm, at most 4).
+    assert session.manifest.devices["import"]["voxel_mm"] == 4.0
+    assert default_options(session).voxel_m == pytest.approx(0.004)
 
 
 def test_an_interrupted_import_resumes_and_keeps_what_was_copied(source, calibration_file, tmp_path):
