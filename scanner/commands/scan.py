@@ -24,7 +24,7 @@ class Terminated(KeyboardInterrupt):
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("scan", help="capture a scan session from a rig file, then reconstruct it",
-                       description="Capture every frame of a scan to a session folder (lossless PNG, a "
+                       description="Capture every frame of a scan to a session folder (lossless Zstandard TIFF, a "
                                    "manifest, checksums), then reconstruct a mesh. An interrupted session is "
                                    "continued with --resume, without recapturing finished stations.")
     src = p.add_mutually_exclusive_group(required=True)

@@ -283,7 +283,7 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         bits = sorted((s for s in sequence.specs if s.axis == axis and not s.inverted), key=lambda s: -s.bit)
         axes.append((axis, n, np.array([(index[s.name], index[s.name + "_inv"]) for s in bits],
                                        np.int64).reshape(-1, 2)))
-    h, w = shape
+    h = shape[0]
     res = GrayCodeDecoding(
         column=np.empty(shape, np.int16), row=np.full(shape, -1, np.int16),
         column_valid=np.empty(shape, bool), row_valid=np.zeros(shape, bool), lit=np.empty(shape, bool),

@@ -2,7 +2,7 @@
 
 For each station not yet captured: rotate, then for each frame set the
 lasers, the projector pattern and the exposure, discard ``settle_frames``
-after any change (the projector's latency), capture, and write the PNG in a
+after any change (the projector's latency), capture, and write the frame file in a
 background thread; the station's record is written only after all its files.
 
 Faults, and what happens:
@@ -40,7 +40,7 @@ from calibration.errors import ScannerError
 from drivers.errors import DeviceError
 from drivers.frame import Frame
 from drivers.rig import Rig
-from scanner.io.images import write_png
+from scanner.io.frames import frame_suffix, write_frame
 from scanner.methods.base import FrameSpec, ScanMethod, Station
 from scanner.sessions.folder import FrameRecord, Session, StationRecord
 
@@ -119,6 +119,7 @@ class _Capturer:
         self.last: Frame | None = None
         self.state: tuple | None = None
         self.images: dict[str, np.ndarray] = {}
+        self.suffix = frame_suffix(session.manifest.frame_format)
 
     # --- fault handling --------------------------------------------------------------------------
     def attempt(self, fn: Callable[[], T], what: str, station: int, events: list[str]) -> T:
@@ -221,8 +222,8 @@ class _Capturer:
                 image = frame.image
                 if image.ndim == 3 and not self.method.colour:
                     image = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-                name = f"{k:03d}_{spec.name}.png"
-                job = writer.submit(write_png, folder / name, image, rgb=image.ndim == 3)
+                name = f"{k:03d}_{spec.name}{self.suffix}"
+                job = writer.submit(write_frame, folder / name, image)
                 pending.append((name, spec, frame, image, discarded, job))
             records = tuple(FrameRecord(name, spec.name, spec.pattern, tuple(spec.lasers), frame.exposure_s,
                                         frame.gain, frame.sequence, frame.timestamp_s, job.result(),

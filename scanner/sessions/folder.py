@@ -6,7 +6,8 @@ Layout of a session folder::
     calibration.json        the calibration the scan used (a copy)
     rig.toml                the rig file the scan used (a copy; also inside the manifest)
     runs/run_<id>.json      one per capture run (start time, software, what it resumed)
-    frames/station_NNN/     NNN_<frame>.png (lossless; 16-bit when the camera gives uint16)
+    frames/station_NNN/     NNN_<frame>.tif (lossless: TIFF with Zstandard, or PNG in sessions made
+                            before; 16-bit when the camera gives uint16; :mod:`scanner.io.frames`)
                             station.json, written after all of the station's frames
     ground_truth/           simulated rigs only: the object as placed and the true angles
                             (never read by reconstruction)
@@ -32,18 +33,19 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
+from scanner.io.frames import decode_frame
 from scanner.methods.base import FrameSpec, ScanPlan, Station, StationFrames
 
 log = logging.getLogger(__name__)
 
 FORMAT = "scanner-session"
-FORMAT_VERSION = 1
+# 2: frames may be Zstandard TIFF (``frame_format``); version 1 sessions (PNG) are still read.
+FORMAT_VERSION = 2
 MANIFEST = "session.json"
 
 
@@ -112,6 +114,7 @@ class Manifest:
     working_radius_m: float
     working_height_m: float
     turntable_repeatability_deg: float | None = None
+    frame_format: str = "png"   # how the frames are stored (scanner.io.frames); "png" in version 1
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -133,7 +136,8 @@ class Manifest:
                    d["calibration_sha256"], d["method"], d["method_options"], ScanPlan.from_dict(d["plan"]),
                    stations, None if ps is None else (int(ps[0]), int(ps[1])),
                    (int(d["camera_size"][0]), int(d["camera_size"][1])), float(d["working_radius_m"]),
-                   float(d["working_height_m"]), d.get("turntable_repeatability_deg"))
+                   float(d["working_height_m"]), d.get("turntable_repeatability_deg"),
+                   str(d.get("frame_format", "png")))
 
 
 def file_sha256(path: Path) -> str | None:
@@ -270,10 +274,7 @@ class Session:
                 raise ScannerError(f"frame {path} is missing or does not match its checksum; recapture the "
                                    f"station: delete {folder / 'station.json'} and run "
                                    f"'scanner scan --resume {self.path}'")
-            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-            if img.ndim == 3:
-                img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-            return img
+            return decode_frame(data, f.file)
 
         with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
             images = list(pool.map(read, [by_name[n] for n in names]))

@@ -34,6 +34,7 @@ from calibration.errors import ScannerError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.geometry.working_volume import WorkingVolume
+from scanner.io.frames import DEFAULT_FRAME_FORMAT
 from scanner.methods import ScanMethod, get_method
 from scanner.sessions.capture import CaptureSummary, FaultPolicy, capture_session
 from scanner.sessions.folder import Manifest, Session, StationRecord
@@ -98,7 +99,7 @@ def _manifest(rig: Rig, rig_file: RigFile, method: ScanMethod, views: int | None
     return Manifest(time.strftime("%Y-%m-%dT%H:%M:%S%z"), _software(), str(rig_file.path), rig_file.text,
                     _devices(rig, rig_file), "", method.name, method.options_dict(capture_only=True), plan,
                     tuple(stations), projector_size, tuple(rig.camera.resolution), volume.radius_m,
-                    volume.height_m, repeat)
+                    volume.height_m, repeat, DEFAULT_FRAME_FORMAT)
 
 
 def _ground_truth(session: Session, rig: Rig):

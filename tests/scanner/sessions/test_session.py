@@ -3,9 +3,9 @@
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
+import tifffile
 
 from calibration.errors import ScannerError
 from scanner.sessions.folder import Session
@@ -48,7 +48,7 @@ def mtimes(folder: Path) -> dict:
 def test_manifest_describes_the_scan(captured):
     tmp, _outcome = captured
     m = json.loads((tmp / "S" / "session.json").read_text())
-    assert m["format"] == "scanner-session" and m["version"] == 1
+    assert m["format"] == "scanner-session" and m["version"] == 2 and m["frame_format"] == "tiff-zstd"
     assert m["method"] == "gray" and m["method_options"] == {"rows": True}
     assert m["plan"]["angles_deg"] == [0.0, 120.0, 240.0] and len(m["stations"]) == 3
     assert m["rig_text"] == (tmp / "rig.toml").read_text() == (tmp / "S" / "rig.toml").read_text()
@@ -68,8 +68,8 @@ def test_station_records_reference_checksummed_lossless_frames(captured):
         seqs = [f.sequence for f in rec.frames]
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))       # consecutive: nothing dropped
         f = rec.frames[0]
-        img = cv2.imread(str(session.station_dir(st.index) / f.file), cv2.IMREAD_UNCHANGED)
-        assert img.dtype == np.uint8 and list(img.shape) == list(f.shape) and f.pattern == "white"
+        img = tifffile.imread(session.station_dir(st.index) / f.file)      # Zstandard TIFF
+        assert f.file.endswith(".tif") and img.dtype == np.uint8 and list(img.shape) == list(f.shape) and f.pattern == "white"
     frames = session.load_frames(1, ["white", "black"])
     assert frames.shape[0] == 2 and frames[0].mean() > frames[1].mean()
 
@@ -125,7 +125,7 @@ def test_sixteen_bit_frames_stay_sixteen_bit(tmp_path):
     rig = write_rig(tmp_path, extra="[sim.options]\nbit_depth = 16\n")
     outcome = start_scan(rig, tmp_path / "S", progress=False)
     rec = outcome.session.read_record(0)
-    img = cv2.imread(str(outcome.session.station_dir(0) / rec.frames[0].file), cv2.IMREAD_UNCHANGED)
+    img = tifffile.imread(outcome.session.station_dir(0) / rec.frames[0].file)
     assert img.dtype == np.uint16 and rec.frames[0].dtype == "uint16" and img.max() > 255
     result = reconstruct_session(outcome.session, progress=False)
     assert sum(s.count for s in result.scans) > 0
