@@ -34,5 +34,8 @@ class WorkingVolume:
 
     def crop(self, scan: RangeScan) -> RangeScan:
         """Keep the points of ``scan`` (posed in the turntable frame) that lie inside the volume."""
-        world = frames.apply(scan.turntable_from_camera, np.nan_to_num(scan.points).astype(np.float64))
-        return scan.masked(self.contains(world))
+        # Only valid points can be kept, so only they are moved (float64, as the rest of the pipeline).
+        keep = np.zeros(scan.valid.shape, bool)
+        keep[scan.valid] = self.contains(frames.apply(scan.turntable_from_camera,
+                                                      scan.points[scan.valid].astype(np.float64)))
+        return scan.masked(keep)
