@@ -13,73 +13,81 @@ Between two such edges the projector coordinate is interpolated linearly
 Columns are refined along camera rows and rows along camera columns, which
 suits rigs whose baseline is roughly along the camera's x axis; pixels with no
 edge on both sides within their stripe keep the stripe centre.
+
+The search for edges and the interpolation between them is one compiled pass
+per camera row (columns) or column (rows). Why numba: with arrays it took
+gathers of every edge's frames, two running scans and a fancy-indexed lookup
+per pixel, about 0.24 s a 1280x1024 view; a loop along each line does it in one
+read of the line (``cache=True``: compiled once per machine). The arithmetic is
+the array version's, float32 for float32, so the coordinates are the same bit
+for bit (``tests/scanner/decoding/test_kernels_reference.py``).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from scanner.decoding.graycode import GrayCodeSequence
 
 
-def _trailing_zeros(values: np.ndarray) -> np.ndarray:
-    v = values.astype(np.int64)
-    low = v & -v
-    out = np.zeros(v.shape, np.int64)
-    nz = low > 0
-    out[nz] = np.log2(low[nz]).round().astype(np.int64)
-    return out
+@numba.njit(cache=True, nogil=True)
+def _refine_lines(coord, valid, frames, table, out, refined):
+    """Refine integer stripe indices along axis 1 of (L, P) arrays (see :func:`refine_stripes`).
 
-
-def _refine_along_x(coord: np.ndarray, valid: np.ndarray,
-                    pairs: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """Refine integer stripe indices along axis 1 of (H, W) arrays; ``pairs[bit]`` = (pattern, inverse)."""
-    h, w = coord.shape
-    c0, c1 = coord[:, :-1], coord[:, 1:]
-    is_edge = valid[:, :-1] & valid[:, 1:] & (np.abs(c1 - c0) == 1)
-    ys, xs = np.nonzero(is_edge)
-    hi = np.maximum(c0[ys, xs], c1[ys, xs])
-    bit = _trailing_zeros(hi)
-    d0 = np.empty(len(ys), np.float32)
-    d1 = np.empty(len(ys), np.float32)
-    for b in np.unique(bit):
-        sel = bit == b
-        pos, neg = pairs[int(b)]
-        y, x = ys[sel], xs[sel]
-        d0[sel] = pos[y, x].astype(np.float32) - neg[y, x]
-        d1[sel] = pos[y, x + 1].astype(np.float32) - neg[y, x + 1]
-    denom = d0 - d1
-    frac = np.where(np.abs(denom) > 0, d0 / np.where(denom == 0, 1, denom), 0.5)
-    ok = (frac >= 0) & (frac <= 1)
-    edge_pos = np.full((h, w - 1), np.nan, np.float32)
-    edge_val = np.full((h, w - 1), np.nan, np.float32)
-    edge_pos[ys[ok], xs[ok]] = xs[ok] + frac[ok]
-    edge_val[ys[ok], xs[ok]] = hi[ok] - 0.5
-    has = ~np.isnan(edge_pos)
-
-    idx = np.arange(w - 1)
-    # Nearest edge strictly left of pixel x is stored at index <= x - 1; nearest right at index >= x.
-    left = np.where(has, idx, -1).astype(np.int32)
-    np.maximum.accumulate(left, axis=1, out=left)
-    left = np.concatenate([np.full((h, 1), -1), left], axis=1)            # for pixel x: edges < x
-    right = np.where(has, idx, w).astype(np.int32)
-    right = np.minimum.accumulate(right[:, ::-1], axis=1)[:, ::-1]
-    right = np.concatenate([right, np.full((h, 1), w)], axis=1)           # for pixel x: edges >= x
-    rows = np.arange(h)[:, None]
-    lv = left >= 0
-    rv = right < w - 1
-    li = np.clip(left, 0, w - 2)
-    ri = np.clip(right, 0, w - 2)
-    el, vl = edge_pos[rows, li], edge_val[rows, li]
-    er, vr = edge_pos[rows, ri], edge_val[rows, ri]
-    c = coord.astype(np.float32)
-    both = valid & lv & rv & (np.abs(vl - c) == 0.5) & (np.abs(vr - c) == 0.5) & (vl != vr) & (er > el)
-    x = np.arange(w, dtype=np.float32)[None, :]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        interp = vl + (x - el) / (er - el) * (vr - vl)
-    out = np.where(both, interp, c).astype(np.float32)
-    out[~valid] = np.nan
-    return out, both
+    ``frames`` is (N, L, P); ``table[bit]`` holds the frame indices of that bit's pattern and
+    inverse. Writes ``out`` (float32, NaN where invalid) and ``refined``.
+    """
+    lines, n = coord.shape
+    edge_pos = np.empty(max(n - 1, 1), np.float32)
+    edge_val = np.empty(max(n - 1, 1), np.float32)
+    left = np.empty(n, np.int64)
+    right = np.empty(n, np.int64)
+    for line in range(lines):
+        # Edges: neighbours one stripe apart, where that bit's pattern-minus-inverse crosses zero.
+        for i in range(n - 1):
+            edge_pos[i] = np.nan
+            edge_val[i] = np.nan
+            if not (valid[line, i] and valid[line, i + 1]):
+                continue
+            c0 = np.int64(coord[line, i])
+            c1 = np.int64(coord[line, i + 1])
+            if abs(c1 - c0) != 1:
+                continue
+            hi = max(c0, c1)
+            bit = 0
+            while (hi >> bit) & 1 == 0:
+                bit += 1
+            pos, neg = table[bit, 0], table[bit, 1]
+            d0 = np.float32(frames[pos, line, i]) - np.float32(frames[neg, line, i])
+            d1 = np.float32(frames[pos, line, i + 1]) - np.float32(frames[neg, line, i + 1])
+            denom = d0 - d1
+            frac = d0 / denom if abs(denom) > 0 else np.float32(0.5)
+            if frac >= 0 and frac <= 1:
+                edge_pos[i] = np.float32(np.float64(i) + np.float64(frac))
+                edge_val[i] = np.float32(np.float64(hi) - 0.5)
+        # The nearest edge strictly before each pixel and the nearest at or after it.
+        last = -1
+        for x in range(n):
+            left[x] = last
+            if x < n - 1 and not np.isnan(edge_pos[x]):
+                last = x
+        nxt = n
+        for x in range(n - 1, -1, -1):
+            if x < n - 1 and not np.isnan(edge_pos[x]):
+                nxt = x
+            right[x] = nxt
+        for x in range(n):
+            c = np.float32(coord[line, x])
+            both = False
+            if valid[line, x] and left[x] >= 0 and right[x] < n - 1:
+                el, vl = edge_pos[left[x]], edge_val[left[x]]
+                er, vr = edge_pos[right[x]], edge_val[right[x]]
+                both = abs(vl - c) == 0.5 and abs(vr - c) == 0.5 and vl != vr and er > el
+                if both:
+                    c = vl + (np.float32(x) - el) / (er - el) * (vr - vl)
+            out[line, x] = c if valid[line, x] else np.nan
+            refined[line, x] = both
 
 
 def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayCodeSequence, *,
@@ -107,9 +115,19 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
         raise ValueError(f"axis must be 'col' or 'row', got {axis!r}")
     by_name = {s.name: i for i, s in enumerate(sequence.specs)}
     bits = sorted({s.bit for s in sequence.specs if s.axis == axis})
-    pairs = {b: (np.asarray(frames[by_name[f"{axis}_bit{b}"]]), np.asarray(frames[by_name[f"{axis}_bit{b}_inv"]]))
-             for b in bits}
+    if isinstance(frames, np.ndarray) and frames.ndim == 3:
+        stack = frames
+        table = np.array([(by_name[f"{axis}_bit{b}"], by_name[f"{axis}_bit{b}_inv"]) for b in bits], np.int64)
+    else:                               # a list: only the needed frames, stacked
+        names = [n for b in bits for n in (f"{axis}_bit{b}", f"{axis}_bit{b}_inv")]
+        stack = np.stack([np.asarray(frames[by_name[n]]) for n in names])
+        table = np.arange(len(names), dtype=np.int64).reshape(-1, 2)
+    if bits != list(range(len(bits))):
+        raise ValueError(f"the sequence's {axis} bits are not 0..{len(bits) - 1}")
+    out = np.empty(coord.shape, np.float32)
+    refined = np.empty(coord.shape, bool)
     if axis == "col":
-        return _refine_along_x(coord, valid, pairs)
-    out, refined = _refine_along_x(coord.T, valid.T, {b: (p.T, n.T) for b, (p, n) in pairs.items()})
-    return np.ascontiguousarray(out.T), np.ascontiguousarray(refined.T)
+        _refine_lines(coord, valid, stack, table, out, refined)
+    else:                               # rows are refined along camera columns: transposed views
+        _refine_lines(coord.T, valid.T, stack.transpose(0, 2, 1), table, out.T, refined.T)
+    return out, refined

@@ -22,7 +22,7 @@ _F32_MAX = np.float32(np.finfo(np.float32).max)
 @numba.njit(cache=True, nogil=True, inline="always")
 def _finite(v):
     """``np.nan_to_num`` of one float32."""
-    if v != v:
+    if np.isnan(v):
         return np.float32(0.0)
     if v > _F32_MAX:
         return _F32_MAX
