@@ -37,7 +37,7 @@ def _cast_like_impl(value, like):
     return lambda value, like: kind(value)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def decode_axis_rows(frames, r0, r1, pairs, lit, thr, off_max, n, xor_base, top, coord, valid, contrast,
                      lit_out):
     """Decode the Gray code of one axis on rows ``r0:r1`` of ``frames`` (N, H, W).

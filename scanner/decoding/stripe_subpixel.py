@@ -31,7 +31,7 @@ import numpy as np
 from scanner.decoding.graycode import GrayCodeSequence
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _refine_lines(coord, valid, frames, table, out, refined):
     """Refine integer stripe indices along axis 1 of (L, P) arrays (see :func:`refine_stripes`).
 

@@ -19,7 +19,7 @@ import numpy as np
 _F32_MAX = np.float32(np.finfo(np.float32).max)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _finite(v):
     """``np.nan_to_num`` of one float32."""
     if np.isnan(v):
@@ -31,14 +31,14 @@ def _finite(v):
     return v
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _linked(points, valid, y0, x0, y1, x1, jump):
     """Whether neighbours 0 and 1 are both valid and not across a depth discontinuity."""
     z0 = _finite(points[y0, x0, 2])
     return valid[y0, x0] and valid[y1, x1] and abs(_finite(points[y1, x1, 2]) - z0) <= jump * z0
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _derivative(points, valid, y, x, dy, dx, jump):
     """Mean of the defined differences to the next and from the previous pixel along (dy, dx), per
     coordinate, and whether one is defined."""
@@ -57,7 +57,7 @@ def _derivative(points, valid, y, x, dy, dx, jump):
             _mean_step(points, y, x, dy, dx, 2, nxt, prv, inv), count > 0)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _mean_step(points, y, x, dy, dx, k, nxt, prv, inv):
     total = np.float32(0.0)
     if nxt:
@@ -67,7 +67,7 @@ def _mean_step(points, y, x, dy, dx, k, nxt, prv, inv):
     return total * inv
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _grid_normals(points, valid, jump, normals, defined, incidence):
     h, w = valid.shape
     for y in range(h):

@@ -9,6 +9,18 @@ projector's (undistorted) column plane, a few Gauss-Newton steps make the
 solution exact under distortion. The weights are inverse variances: the axis
 across the baseline carries the depth information and dominates by itself,
 because the other one hardly changes along the ray.
+
+Why numba: the per-pixel solve (plane intersection, three reprojections, the
+chord steps, the triangulation angle) and the confidence were some sixty array
+passes over a million decoded pixels, about 0.2 s a 1280x1024 view without the
+normals. They are one compiled loop here (``cache=True``: compiled once per
+machine) that keeps the array version's arithmetic operation for operation:
+float32 where it was float32 (the projector model of
+:meth:`calibration.camera_model.CameraModel.project` with its coefficients
+rounded to float32 as numpy did), float64 for the plane intersection and the
+confidence. The bilinear lookup stays OpenCV's ``remap`` and the trigonometry
+numpy's, so the range scans are those of the array version
+(``tests/scanner/geometry/test_kernels_reference.py``).
 """
 
 from __future__ import annotations
@@ -16,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from calibration import frames
@@ -45,19 +58,6 @@ class TriangulationOptions:
     iterations: int = 2
     max_reprojection_px: float = 1.5
     min_angle_deg: float = 3.0
-
-
-def _column_plane_depth(a: np.ndarray, rays: np.ndarray, projector_from_camera: np.ndarray) -> np.ndarray:
-    """Depth along camera ``rays`` of their intersection with the projector planes ``x/z = a``.
-
-    The plane has normal ``n = (1, 0, -a)`` in the projector frame; in the camera
-    frame ``R^T n = R[0] - a R[2]`` and the plane's offset is ``n . t``.
-    """
-    r = projector_from_camera[:3, :3]
-    t = projector_from_camera[:3, 3]
-    denom = rays @ r[0] - a * (rays @ r[2])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return -(t[0] - a * t[2]) / denom
 
 
 def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -103,7 +103,6 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     sel = np.isfinite(proj_x)
     ys, xs = np.nonzero(sel)
     # float32 throughout: depth to ~0.1 um and projector pixels to ~1e-4 px, at half the cost.
-    rays = camera.pixel_rays()[ys, xs]
     u = proj_x[ys, xs].astype(np.float32)
     v = proj_y[ys, xs].astype(np.float32)
     has_v = np.isfinite(v)
@@ -112,38 +111,16 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     # Initial depth: the column plane x/z = a of the undistorted projector pixel, with ``a``
     # interpolated from the projector's cached ray grid (Gauss-Newton removes what is left).
     a = _sample(np.ascontiguousarray(projector.pixel_rays()[..., 0]), u, v_guess)
-    lam = _column_plane_depth(a, rays, projector_from_camera).astype(np.float32)
-
-    wu = 1.0 / options.sigma_col_px**2
-    wv = np.where(has_v, np.float32(1.0 / options.sigma_row_px**2), np.float32(0.0))
-    t_pc = projector_from_camera[:3, 3].astype(np.float32)
-    ray_p = frames.rotate(projector_from_camera, rays)
-
-    def residual(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        uv, _ = projector.project(depth[:, None] * ray_p + t_pc)
-        return uv[:, 0] - u, np.where(has_v, uv[:, 1] - v_guess, 0.0)
-
     # Gauss-Newton with the derivative taken once at the start (the chord method): the
     # reprojection is nearly linear in depth over the small corrections involved.
-    eu, ev = residual(lam)
-    step = np.float32(1e-3) * np.maximum(np.abs(lam), np.float32(1e-3))   # ~0.5 px change: well resolved
-    eu2, ev2 = residual(lam + step)
-    ju, jv = (eu2 - eu) / step, (ev2 - ev) / step
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gain = 1.0 / (wu * ju * ju + wv * jv * jv)
-    for i in range(options.iterations):
-        if i:
-            eu, ev = residual(lam)
-        lam = lam - (wu * ju * eu + wv * jv * ev) * gain
-    eu, ev = residual(lam)
-    err = np.sqrt(eu**2 + np.where(has_v, ev**2, 0.0))
-
-    points_cam = lam[:, None] * rays
+    n = len(ys)
+    lam, err, cosang = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
+    points_cam = np.empty((n, 3), np.float32)
+    _solve(camera.pixel_rays(), ys, xs, u, v_guess, has_v, a, projector_from_camera,
+           _projection_constants(projector), np.float32(1.0 / options.sigma_col_px**2),
+           np.float32(1.0 / options.sigma_row_px**2), int(options.iterations),
+           camera_from_projector[:3, 3].astype(np.float32), lam, err, cosang, points_cam)
     # Angle between camera ray and projector ray at the point.
-    proj_centre = camera_from_projector[:3, 3].astype(np.float32)
-    to_proj = proj_centre - points_cam
-    cosang = -np.einsum("ij,ij->i", points_cam, to_proj) / np.sqrt(
-        np.einsum("ij,ij->i", points_cam, points_cam) * np.einsum("ij,ij->i", to_proj, to_proj))
     angle = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
     ok = np.isfinite(lam) & (lam > 0) & (err <= options.max_reprojection_px) & (angle >= options.min_angle_deg)
 
@@ -152,15 +129,110 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     points = np.full((h, w, 3), np.nan, np.float32)
     points[ys[ok], xs[ok]] = points_cam[ok]
     normals, defined, incidence = grid_normals(points, valid)
-    valid &= defined
 
     # Geometric confidence: triangulation angle (depth error ~ 1/sin) and incidence on the camera ray.
     sin_angle = np.zeros((h, w), np.float32)
     sin_angle[ys[ok], xs[ok]] = np.sin(np.radians(angle[ok]))
-    conf = sin_angle / max(np.sin(np.radians(20.0)), 1e-6) * incidence
-    if confidence is not None:
-        conf = conf * np.clip(confidence, 0, 1)
-    conf = np.where(valid, np.clip(conf, 0, 1), 0).astype(np.float32)
-    points[~valid] = np.nan
-    normals[~valid] = 0
+    conf = np.empty((h, w), np.float32)
+    decoding = np.zeros((1, 1), np.float32) if confidence is None else np.asarray(confidence)
+    _finish(points, normals, valid, defined, sin_angle, incidence, float(max(np.sin(np.radians(20.0)), 1e-6)),
+            decoding, confidence is not None, conf)
     return RangeScan(points, valid, conf, normals, camera)
+
+
+def _projection_constants(model: CameraModel) -> np.ndarray:
+    """The coefficients of :meth:`CameraModel.project` as numpy applies them to float32 points.
+
+    (k1, k2, k3, k4, k5, k6, 2 p1, p1, p2, 2 p2, fx, skew, cx, fy, cy, has k4-k6), each a Python
+    float rounded to float32 as numpy rounds a Python scalar in float32 arithmetic.
+    """
+    k1, k2, p1, p2, k3, k4, k5, k6 = (float(c) for c in model._coefficients())
+    fx, s, cx, fy, cy = (float(x) for x in (model.K[0, 0], model.K[0, 1], model.K[0, 2], model.K[1, 1],
+                                            model.K[1, 2]))
+    return np.array([k1, k2, k3, k4, k5, k6, 2 * p1, p1, p2, 2 * p2, fx, s, cx, fy, cy,
+                     1.0 if (k4 or k5 or k6) else 0.0], np.float32)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _project(c, x, y, z):
+    """:meth:`CameraModel.project` of one float32 point, as numpy computes it (``c``: the constants)."""
+    one, two = np.float32(1.0), np.float32(2.0)
+    inv = one / z if z > 0 else np.float32(np.nan)
+    xn = x * inv
+    yn = y * inv
+    r2 = xn * xn + yn * yn
+    radial = one + r2 * (c[0] + r2 * (c[1] + r2 * c[2]))
+    if c[15] != 0:
+        radial /= one + r2 * (c[3] + r2 * (c[4] + r2 * c[5]))
+    xy = xn * yn
+    xd = xn * radial + c[6] * xy + c[8] * (r2 + two * xn * xn)
+    yd = yn * radial + c[7] * (r2 + two * yn * yn) + c[9] * xy
+    return c[10] * xd + c[11] * yd + c[12], c[13] * yd + c[14]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _residual(c, ray_p, t_pc, depth, u, v, has_v):
+    px, py = _project(c, depth * ray_p[0] + t_pc[0], depth * ray_p[1] + t_pc[1], depth * ray_p[2] + t_pc[2])
+    return px - u, (py - v if has_v else np.float32(0.0))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve(rays, ys, xs, u, v, has_v, a, p_from_c, c, wu, wv_row, iterations, proj_centre,
+           lam_out, err_out, cos_out, points_out):
+    """Per decoded pixel: depth along its camera ray, remaining reprojection error, cosine of
+    the triangulation angle and the point (see :func:`triangulate`)."""
+    r = p_from_c[:3, :3]
+    t = p_from_c[:3, 3]
+    r32 = r.astype(np.float32)
+    t_pc = t.astype(np.float32)
+    ray_p = np.empty(3, np.float32)
+    small = np.float32(1e-3)
+    for i in range(len(ys)):
+        rx, ry, rz = rays[ys[i], xs[i], 0], rays[ys[i], xs[i], 1], rays[ys[i], xs[i], 2]
+        # The column plane x/z = a: normal (1, 0, -a) in the projector frame (float64, as numpy did).
+        a64 = np.float64(a[i])
+        row0 = np.float64(rx) * r[0, 0] + np.float64(ry) * r[0, 1] + np.float64(rz) * r[0, 2]
+        row2 = np.float64(rx) * r[2, 0] + np.float64(ry) * r[2, 1] + np.float64(rz) * r[2, 2]
+        lam = np.float32(-(t[0] - a64 * t[2]) / (row0 - a64 * row2))
+        for k in range(3):
+            ray_p[k] = rx * r32[k, 0] + ry * r32[k, 1] + rz * r32[k, 2]
+        wv = wv_row if has_v[i] else np.float32(0.0)
+        eu, ev = _residual(c, ray_p, t_pc, lam, u[i], v[i], has_v[i])
+        m = abs(lam)
+        step = small * (m if (m >= small or np.isnan(m)) else small)
+        eu2, ev2 = _residual(c, ray_p, t_pc, lam + step, u[i], v[i], has_v[i])
+        ju = (eu2 - eu) / step
+        jv = (ev2 - ev) / step
+        gain = np.float32(1.0) / (wu * ju * ju + wv * jv * jv)
+        for it in range(iterations):
+            if it:
+                eu, ev = _residual(c, ray_p, t_pc, lam, u[i], v[i], has_v[i])
+            lam = lam - (wu * ju * eu + wv * jv * ev) * gain
+        eu, ev = _residual(c, ray_p, t_pc, lam, u[i], v[i], has_v[i])
+        err_out[i] = np.sqrt(eu * eu + (ev * ev if has_v[i] else np.float32(0.0)))
+        lam_out[i] = lam
+        x, y, z = lam * rx, lam * ry, lam * rz
+        points_out[i, 0], points_out[i, 1], points_out[i, 2] = x, y, z
+        tx, ty, tz = proj_centre[0] - x, proj_centre[1] - y, proj_centre[2] - z
+        cos_out[i] = -(x * tx + y * ty + z * tz) / np.sqrt((x * x + y * y + z * z) * (tx * tx + ty * ty + tz * tz))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _finish(points, normals, valid, defined, sin_angle, incidence, sin_20, decoding, has_decoding, conf):
+    """Drop pixels without a normal; confidence = sin(angle) / sin(20 deg) * incidence (* decoding),
+    in float64 and clipped to [0, 1], as the array version computed it."""
+    h, w = valid.shape
+    for y in range(h):
+        for x in range(w):
+            if not (valid[y, x] and defined[y, x]):
+                valid[y, x] = False
+                conf[y, x] = 0.0
+                for k in range(3):
+                    points[y, x, k] = np.nan
+                    normals[y, x, k] = 0.0
+                continue
+            q = np.float64(sin_angle[y, x]) / sin_20 * np.float64(incidence[y, x])
+            if has_decoding:
+                d = np.float64(decoding[y, x])
+                q = q * (d if np.isnan(d) else min(max(d, 0.0), 1.0))
+            conf[y, x] = np.float32(q if np.isnan(q) else min(max(q, 0.0), 1.0))
