@@ -34,6 +34,7 @@ import numpy as np
 from calibration import frames
 from calibration.camera_model import CameraModel
 from scanner.geometry.grid_normals import grid_normals
+from scanner.geometry.projection import project_point, projection_constants
 from scanner.geometry.range_scan import RangeScan
 
 
@@ -117,7 +118,7 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     lam, err, cosang = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
     points_cam = np.empty((n, 3), np.float32)
     _solve(camera.pixel_rays(), ys, xs, u, v_guess, has_v, a, projector_from_camera,
-           _projection_constants(projector), np.float32(1.0 / options.sigma_col_px**2),
+           projection_constants(projector, np.float32), np.float32(1.0 / options.sigma_col_px**2),
            np.float32(1.0 / options.sigma_row_px**2), int(options.iterations),
            camera_from_projector[:3, 3].astype(np.float32), lam, err, cosang, points_cam)
     # Angle between camera ray and projector ray at the point.
@@ -140,39 +141,9 @@ def triangulate(camera: CameraModel, projector: CameraModel, camera_from_project
     return RangeScan(points, valid, conf, normals, camera)
 
 
-def _projection_constants(model: CameraModel) -> np.ndarray:
-    """The coefficients of :meth:`CameraModel.project` as numpy applies them to float32 points.
-
-    (k1, k2, k3, k4, k5, k6, 2 p1, p1, p2, 2 p2, fx, skew, cx, fy, cy, has k4-k6), each a Python
-    float rounded to float32 as numpy rounds a Python scalar in float32 arithmetic.
-    """
-    k1, k2, p1, p2, k3, k4, k5, k6 = (float(c) for c in model._coefficients())
-    fx, s, cx, fy, cy = (float(x) for x in (model.K[0, 0], model.K[0, 1], model.K[0, 2], model.K[1, 1],
-                                            model.K[1, 2]))
-    return np.array([k1, k2, k3, k4, k5, k6, 2 * p1, p1, p2, 2 * p2, fx, s, cx, fy, cy,
-                     1.0 if (k4 or k5 or k6) else 0.0], np.float32)
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _project(c, x, y, z):
-    """:meth:`CameraModel.project` of one float32 point, as numpy computes it (``c``: the constants)."""
-    one, two = np.float32(1.0), np.float32(2.0)
-    inv = one / z if z > 0 else np.float32(np.nan)
-    xn = x * inv
-    yn = y * inv
-    r2 = xn * xn + yn * yn
-    radial = one + r2 * (c[0] + r2 * (c[1] + r2 * c[2]))
-    if c[15] != 0:
-        radial /= one + r2 * (c[3] + r2 * (c[4] + r2 * c[5]))
-    xy = xn * yn
-    xd = xn * radial + c[6] * xy + c[8] * (r2 + two * xn * xn)
-    yd = yn * radial + c[7] * (r2 + two * yn * yn) + c[9] * xy
-    return c[10] * xd + c[11] * yd + c[12], c[13] * yd + c[14]
-
-
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _residual(c, ray_p, t_pc, depth, u, v, has_v):
-    px, py = _project(c, depth * ray_p[0] + t_pc[0], depth * ray_p[1] + t_pc[1], depth * ray_p[2] + t_pc[2])
+    px, py = project_point(c, depth * ray_p[0] + t_pc[0], depth * ray_p[1] + t_pc[1], depth * ray_p[2] + t_pc[2])
     return px - u, (py - v if has_v else np.float32(0.0))
 
 
