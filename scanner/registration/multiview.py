@@ -90,12 +90,11 @@ import open3d as o3d
 
 from calibration import frames
 from scanner.geometry.range_scan import RangeScan
+from scanner.registration.alignment_cache import AlignmentCache
 from scanner.registration.pairwise_icp import (
     Estimation,
     PairwiseAlignment,
     RobustKernel,
-    align_pair,
-    downsample_scan,
 )
 
 _log = logging.getLogger(__name__)
@@ -329,6 +328,19 @@ def _edge_list(n: int, options: RegistrationOptions) -> list[tuple[int, int, Edg
     return unique
 
 
+def icp_settings(opt: RegistrationOptions) -> dict:
+    """The keyword arguments of :func:`scanner.registration.pairwise_icp.align_pair` for ``opt``."""
+    return {"max_distances_m": tuple(opt.max_distances_m), "max_iterations": opt.max_iterations,
+            "robust_kernel": opt.robust_kernel, "estimation": opt.estimation}
+
+
+def ring_pairs(n: int, view: int, options: RegistrationOptions) -> list[tuple[int, int]]:
+    """The (source, target) pairs of :func:`register_views`' ring of ``n`` views that involve ``view``
+    and views before it (what can be aligned once views ``0..view`` exist)."""
+    return [(src, tgt) for tgt, src, _ in _edge_list(n, options)
+            if max(src, tgt) == view or (view == n - 1 and view in (src, tgt))]
+
+
 def _max_correction_deg(opt: RegistrationOptions, kind: str) -> float:
     if opt.max_correction_deg is not None:
         return opt.max_correction_deg
@@ -337,8 +349,8 @@ def _max_correction_deg(opt: RegistrationOptions, kind: str) -> float:
     return 5.0 * opt.turntable_sigma_deg * (np.sqrt(2.0) if kind == "skip" else 1.0)
 
 
-def register_views(scans: Sequence[RangeScan], *,
-                   options: RegistrationOptions | None = None) -> RegistrationResult:
+def register_views(scans: Sequence[RangeScan], *, options: RegistrationOptions | None = None,
+                   cache: AlignmentCache | None = None) -> RegistrationResult:
     """Refine the turntable poses of views around 360 degrees.
 
     Parameters
@@ -350,6 +362,9 @@ def register_views(scans: Sequence[RangeScan], *,
         Keyword-only settings. The defaults were tuned on ray-cast objects of
         12-18 cm with 0.05 mm noise seen by a camera 0.45 m away; scale the
         distances with the object and the noise.
+    cache : AlignmentCache, optional
+        Downsampled views and pairwise alignments computed before (e.g. while a
+        session was captured); what it lacks is computed (pairs in parallel) and added.
 
     Returns
     -------
@@ -362,16 +377,17 @@ def register_views(scans: Sequence[RangeScan], *,
     n = len(scans)
     t0 = time.perf_counter()
     initial = [np.asarray(s.turntable_from_camera, dtype=float) for s in scans]
-    clouds = [downsample_scan(s, voxel_m=opt.voxel_m) for s in scans]
+    cache = cache if cache is not None else AlignmentCache()
+    clouds = [cache.cloud(i, s, voxel_m=opt.voxel_m) for i, s in enumerate(scans)]
     t1 = time.perf_counter()
     _log.info("registration: %d views downsampled to %s points at %.1f mm in %.2f s", n,
               [len(c.points) for c in clouds], opt.voxel_m * 1e3, t1 - t0)
 
     results: list[_Edge] = []
-    for tgt, src, kind in _edge_list(n, opt):
-        a = align_pair(clouds[src], clouds[tgt], max_distances_m=opt.max_distances_m,
-                       max_iterations=opt.max_iterations, robust_kernel=opt.robust_kernel,
-                       estimation=opt.estimation)
+    edge_list = _edge_list(n, opt)
+    aligned = cache.align([(src, tgt) for tgt, src, _ in edge_list], clouds, **icp_settings(opt))
+    for tgt, src, kind in edge_list:
+        a = aligned[(src, tgt)]
         deg, mm = _size_of(a.transformation)
         ok = (a.fitness >= opt.min_fitness and a.correspondences >= opt.min_correspondences
               and deg <= _max_correction_deg(opt, kind) and mm <= opt.max_correction_m * 1e3)
