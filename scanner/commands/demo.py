@@ -48,6 +48,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="change an option of the scan method, e.g. unwrapping=temporal (repeatable)")
     demo.add_argument("--no-registration", action="store_true",
                       help="trust the turntable's reported angles (skip ICP refinement)")
+    demo.add_argument("--no-stream", action="store_true",
+                      help="reconstruct each scan after its whole capture instead of station by station during it")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -74,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
                                   voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
                                   rig_options=name_values(args.rig_option, option="--rig-option"),
                                   method_options=name_values(args.method_option, option="--method-option"),
-                                  register=False if args.no_registration else None, true_calibration=args.true_calibration))
+                                  register=False if args.no_registration else None, true_calibration=args.true_calibration,
+                                  stream=not args.no_stream))
     acc = report["accuracy"]
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
           f"watertight: {report['mesh']['watertight']}; method {report['method']})")

@@ -1,4 +1,8 @@
-"""``scanner scan``: capture a session from a rig file (every frame to disk first), then reconstruct it.
+"""``scanner scan``: capture a session from a rig file (every frame to disk first), and reconstruct it.
+
+Each station is reconstructed in a worker while the next one is captured
+(:mod:`scanner.sessions.streaming`), so the mesh follows the last frame within
+seconds; ``--no-stream`` captures everything first and reconstructs afterwards.
 
 An interrupted scan (Ctrl-C, SIGTERM, a device fault) ends with one line
 saying what happened and the exact command that resumes it.
@@ -34,6 +38,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--method", default=None, help="scan method (default: the rig file's [scan] method)")
     p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
+    p.add_argument("--no-stream", action="store_true",
+                   help="reconstruct after the whole capture instead of station by station during it")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -59,11 +65,19 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_term)
     progress = not args.no_progress
+    stream = None
+    if not (args.no_reconstruct or args.no_stream):
+        from scanner.sessions.streaming import StreamingReconstruction
+
+        def stream(session):
+            return StreamingReconstruction(session, progress=False)
     try:
         if args.resume is not None:
-            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)
+            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress,
+                                  stream=stream)
         else:
-            outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress)
+            outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress,
+                                 stream=stream)
     except (CaptureFault, DeviceError) as e:
         if not (session_path / "session.json").exists():
             raise
@@ -88,11 +102,16 @@ def run(args: argparse.Namespace) -> int:
     from scanner.sessions.reconstruct import reconstruct_session
 
     try:
-        result = reconstruct_session(outcome.session, progress=progress)
+        if outcome.streaming is not None:
+            result = outcome.streaming.finish()
+        else:
+            result = reconstruct_session(outcome.session, progress=progress)
     except KeyboardInterrupt:
         print(f"scanner: interrupted during reconstruction; the capture is complete, reconstruct with: "
               f"scanner reconstruct {shlex.quote(str(session_path))}", file=sys.stderr)
         return 130
+    after = result.timings_s.get("mesh_after_last_frame")
     print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
-          f"watertight: {result.mesh_stats.watertight})")
+          f"watertight: {result.mesh_stats.watertight}"
+          + (f"; written {after:.1f} s after the last frame)" if after is not None else ")"))
     return 0

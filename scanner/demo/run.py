@@ -54,6 +54,7 @@ from scanner.io.ply import read_ply
 from scanner.methods import method_names
 from scanner.sessions.reconstruct import default_options, reconstruct_session
 from scanner.sessions.start import resume_scan, start_scan
+from scanner.sessions.streaming import StreamingReconstruction
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +94,9 @@ class DemoOptions:
         stations, and the turntable's small per-move errors average out within a sector).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
+    stream : bool
+        Reconstruct each station while the next is captured (:mod:`scanner.sessions.streaming`);
+        False: after the whole capture. The mesh is the same either way.
     """
 
     out_dir: Path
@@ -108,6 +112,7 @@ class DemoOptions:
     method_options: dict = field(default_factory=dict)
     register: bool | None = None
     true_calibration: bool = False
+    stream: bool = True
 
     def views_for(self, method: str) -> int:
         return self.views if self.views is not None else DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
@@ -158,7 +163,7 @@ def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None
 def _check_settings(out: Path, options: DemoOptions) -> None:
     """Refuse to resume a folder made with other settings (its frames and calibration would be mixed)."""
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(options).items()
-                if k not in ("out_dir", "progress", "methods", "voxel_m", "register")}
+                if k not in ("out_dir", "progress", "methods", "voxel_m", "register", "stream")}
     path = out / "demo.json"
     if path.exists():
         old = json.loads(path.read_text()).get("settings")
@@ -236,16 +241,23 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     timings: dict[str, float] = {}
     rig = _open_sim(options, method)
     rig.calibration = calibration
-    t = time.perf_counter()
-    if (folder / "session.json").exists():
-        session = resume_scan(folder, progress=options.progress, rig=rig).session
-    else:
-        session = start_scan(rig_path, folder, progress=options.progress, rig=rig).session
-    timings["capture"] = time.perf_counter() - t
     register = options.register if options.register is not None else method != "laser"
+
+    def stream(session):
+        return StreamingReconstruction(session, options=default_options(session, voxel_m=options.voxel_m,
+                                                                         register_views=register))
+    t = time.perf_counter()
+    scan = resume_scan if (folder / "session.json").exists() else start_scan
+    where = (folder,) if scan is resume_scan else (rig_path, folder)
+    outcome = scan(*where, progress=options.progress, rig=rig, stream=stream if options.stream else None)
+    session = outcome.session
+    timings["capture"] = time.perf_counter() - t
     recon = default_options(session, voxel_m=options.voxel_m, register_views=register)
     t = time.perf_counter()
-    result = reconstruct_session(session, options=recon, progress=options.progress)
+    if outcome.streaming is not None:
+        result = outcome.streaming.finish()
+    else:
+        result = reconstruct_session(session, options=recon, progress=options.progress)
     timings["reconstruct"] = time.perf_counter() - t
     timings.update({f"reconstruct_{k}": v for k, v in result.timings_s.items()})
     truth = read_ply(folder / "ground_truth" / "object_placed.ply")

@@ -27,6 +27,7 @@ from scanner.fusion import meshing
 from scanner.fusion.platform_closure import close_on_platform
 from scanner.fusion.tsdf import TsdfVolume
 from scanner.geometry.range_scan import RangeScan
+from scanner.registration.alignment_cache import AlignmentCache
 from scanner.registration.multiview import RegistrationOptions, RegistrationResult, register_views
 
 log = logging.getLogger(__name__)
@@ -86,13 +87,14 @@ class Reconstruction:
     stage_s_per_view: dict[str, list[float]]
 
 
-def register(session: Path, scans: list[RangeScan], options: ReconstructOptions) -> RegistrationResult | None:
-    """Stage 2: refine the view poses; writes ``poses.json``."""
+def register(session: Path, scans: list[RangeScan], options: ReconstructOptions, *,
+             cache: AlignmentCache | None = None) -> RegistrationResult | None:
+    """Stage 2: refine the view poses; writes ``poses.json``. ``cache``: alignments computed before."""
     if options.registration is None:
         poses = [s.turntable_from_camera for s in scans]
         result = None
     else:
-        result = register_views(scans, options=options.registration)
+        result = register_views(scans, options=options.registration, cache=cache)
         poses = result.poses
     write_text_atomic(session / "poses.json", json.dumps(
         {"frame": "turntable_from_camera per view", "poses": [np.asarray(p).tolist() for p in poses]}, indent=1))

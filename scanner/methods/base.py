@@ -159,6 +159,9 @@ class ScanMethod(ABC):
     capture_options: ClassVar[tuple[str, ...]] = ()
     #: Whether frames are stored in colour (else colour cameras' frames are stored grey).
     colour: ClassVar[bool] = False
+    #: Whether each station gives its own range scans (so a station can be processed as soon as it
+    #: is captured, :mod:`scanner.sessions.streaming`); False for scans spanning several stations.
+    streams: ClassVar[bool] = False
 
     def __init__(self, options: Any = None) -> None:
         self.options = self.Options() if options is None else options

@@ -124,6 +124,7 @@ class ColourStripeMethod(ScanMethod):
 
     name = "colour"
     Options = ColourOptions
+    streams = True
     capture_options = ("stripe_px",)
     colour = True
 

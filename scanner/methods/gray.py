@@ -77,6 +77,7 @@ class GrayCodeMethod(ScanMethod):
 
     name = "gray"
     Options = GrayOptions
+    streams = True
     capture_options = ("rows",)
 
     def needs(self) -> DeviceNeeds:

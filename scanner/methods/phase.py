@@ -105,6 +105,7 @@ class PhaseShiftMethod(ScanMethod):
 
     name = "phase"
     Options = PhaseOptions
+    streams = True
     capture_options = ("unwrapping", "steps", "period_px", "rows", "coarse_steps", "ratio", "projector_gamma")
 
     def needs(self) -> DeviceNeeds:

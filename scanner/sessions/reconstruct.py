@@ -20,7 +20,7 @@ import json
 import logging
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,8 @@ from scanner.geometry.range_scan import RangeScan
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.io.ply import write_ply
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.methods.base import MethodScan, ScanMethod
+from scanner.registration.alignment_cache import AlignmentCache
 from scanner.registration.multiview import RegistrationOptions
 from scanner.sessions.folder import Session
 from scanner.sessions.start import session_method
@@ -41,6 +43,20 @@ from scanner.sessions.start import session_method
 log = logging.getLogger(__name__)
 
 STAGES = ("scans", "poses", "mesh")
+
+
+@dataclass(eq=False)
+class StreamedScans:
+    """The ``scans`` stage done while capturing (:mod:`scanner.sessions.streaming`): the range scans
+    (already saved under ``scans/``) in station order, their per-view timings, the method, the
+    pairwise alignments computed so far, and when the last frame was written (``perf_counter``)."""
+
+    scans: list[MethodScan]
+    per_view: dict[str, list[float]]
+    method: ScanMethod
+    cache: AlignmentCache | None = None
+    last_frame_time: float | None = None
+    extra: dict = field(default_factory=dict)
 
 
 def default_voxel_m(camera_width: int) -> float:
@@ -85,12 +101,17 @@ def _build_scans(session: Session, calibration: RigCalibration, work: Path,
         first = first if first is not None else ms.products
         scans.append(ms.scan)
         labels.append(ms.label)
+    _write_index(folder, method, scans, labels)
+    return scans, first, method
+
+
+def _write_index(folder: Path, method: ScanMethod, scans: list[RangeScan], labels: list[str]) -> None:
+    """Mark the scans stage complete (after every scan file)."""
     if sum(s.count for s in scans) == 0:
         raise ScannerError("no station produced any 3D points inside the working volume: is the object lit "
                            "and inside the working volume, and the calibration right?")
     write_text_atomic(folder / "index.json", json.dumps(
         {"method": method.name, "options": method.options_dict(), "scans": labels}, indent=1))
-    return scans, first, method
 
 
 def _load_scans(work: Path) -> list[RangeScan]:
@@ -115,12 +136,13 @@ def _load_poses(work: Path, scans: list[RangeScan]) -> list[RangeScan]:
 def reconstruct_session(session: Session | str | Path, *, options: ReconstructOptions | None = None,
                         method_options: Mapping[str, str] | None = None, from_stage: str = "scans",
                         mesh_path: Path | None = None, progress: bool = True,
-                        calibration: RigCalibration | None = None, work_dir: Path | None = None
-                        ) -> Reconstruction:
+                        calibration: RigCalibration | None = None, work_dir: Path | None = None,
+                        streamed: StreamedScans | None = None) -> Reconstruction:
     """Run the stages from ``from_stage`` on; writes ``mesh.ply`` (or ``mesh_path``).
 
     ``calibration`` replaces the session's; ``work_dir`` (default: the session
     folder) receives ``scans/``, ``poses.json``, ``mesh.ply`` and ``reconstruction.json``.
+    ``streamed``: the scans stage was done during capture (:mod:`scanner.sessions.streaming`).
     """
     if not isinstance(session, Session):
         session = Session(session)
@@ -134,7 +156,16 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     per_view: dict[str, list[float]] = {}
     first, method_name = None, session.manifest.method
     t = time.perf_counter()
-    if from_stage == "scans":
+    cache = None
+    if streamed is not None:
+        if from_stage != "scans":
+            raise ScannerError("streamed range scans replace the scans stage; reconstruct from it")
+        scans = [ms.scan for ms in streamed.scans]
+        first = streamed.scans[0].products if streamed.scans else None
+        per_view.update({k: list(v) for k, v in streamed.per_view.items()})
+        _write_index(work / "scans", streamed.method, scans, [ms.label for ms in streamed.scans])
+        method_name, cache = streamed.method.name, streamed.cache
+    elif from_stage == "scans":
         scans, first, method = _build_scans(session, calibration, work, method_options, progress, per_view)
         method_name = method.name
     else:
@@ -147,7 +178,7 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     if from_stage == "mesh":
         scans = _load_poses(work, scans)
     else:
-        reg = register(work, scans, options)
+        reg = register(work, scans, options, cache=cache)
         if reg is not None:
             scans = reg.apply(scans)
     timings["registration"] = time.perf_counter() - t
@@ -157,6 +188,8 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     out = mesh_path or work / "mesh.ply"
     write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
               comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    if streamed is not None and streamed.last_frame_time is not None:
+        timings["mesh_after_last_frame"] = time.perf_counter() - streamed.last_frame_time
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}

@@ -23,8 +23,10 @@ import json
 import logging
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -47,6 +49,8 @@ log = logging.getLogger(__name__)
 class ScanOutcome:
     session: Session
     summary: CaptureSummary
+    #: The reconstruction that ran beside the capture (``stream=``), to be finished; else None.
+    streaming: Any = None
 
 
 def _software() -> dict:
@@ -120,9 +124,27 @@ def _ground_truth(session: Session, rig: Rig):
     return hook
 
 
-def _capture(session: Session, rig: Rig, method: ScanMethod, policy: FaultPolicy, progress: bool) -> CaptureSummary:
-    return capture_session(session, rig, method, policy=policy, progress=progress,
-                           after_station=_ground_truth(session, rig))
+def _capture(session: Session, rig: Rig, method: ScanMethod, policy: FaultPolicy, progress: bool,
+             stream: Callable[[Session], Any] | None = None) -> tuple[CaptureSummary, Any]:
+    """Capture; with ``stream``, hand every completed station to ``stream(session)`` as it is written."""
+    truth = _ground_truth(session, rig)
+    streaming = stream(session) if stream is not None else None
+    if streaming is None:
+        return capture_session(session, rig, method, policy=policy, progress=progress, after_station=truth), None
+
+    def after_station(record: StationRecord) -> None:
+        if truth is not None:
+            truth(record)
+        streaming.submit(record)
+
+    streaming.submit_completed()            # stations captured by an earlier run
+    try:
+        summary = capture_session(session, rig, method, policy=policy, progress=progress,
+                                  after_station=after_station)
+    except BaseException:
+        streaming.abandon()
+        raise
+    return summary, streaming
 
 
 def _with_calibrated_response(method: ScanMethod, calibration) -> ScanMethod:
@@ -136,11 +158,15 @@ def _with_calibrated_response(method: ScanMethod, calibration) -> ScanMethod:
 
 
 def start_scan(rig_path: str | Path, out: str | Path, *, method: str | None = None, views: int | None = None,
-               progress: bool = True, rig: Rig | None = None) -> ScanOutcome:
+               progress: bool = True, rig: Rig | None = None,
+               stream: Callable[[Session], Any] | None = None) -> ScanOutcome:
     """Create session ``out`` for the rig file ``rig_path`` and capture it.
 
     ``rig`` replaces the rig the file describes (e.g. devices wrapped for a
-    test); the session still records the rig file.
+    test); the session still records the rig file. ``stream``: called with the
+    new session, returns a :class:`scanner.sessions.streaming.StreamingReconstruction`
+    that processes each station while the next is captured (``outcome.streaming``;
+    call its ``finish()``).
     """
     rig_file = load_rig_file(rig_path)
     scan_method = get_method(method or rig_file.scan.method,
@@ -159,8 +185,8 @@ def start_scan(rig_path: str | Path, out: str | Path, *, method: str | None = No
         scan_method = _with_calibrated_response(scan_method, rig.calibration)
         manifest = _manifest(rig, rig_file, scan_method, views)
         session = Session.create(out, manifest, rig.calibration)
-        summary = _capture(session, rig, scan_method, rig_file.faults, progress)
-    return ScanOutcome(session, summary)
+        summary, streaming = _capture(session, rig, scan_method, rig_file.faults, progress, stream)
+    return ScanOutcome(session, summary, streaming)
 
 
 def session_rig_file(session: Session) -> RigFile:
@@ -183,8 +209,10 @@ def session_method(session: Session, options: dict | None = None) -> ScanMethod:
 
 
 def resume_scan(path: str | Path, *, method: str | None = None, views: int | None = None,
-                progress: bool = True, rig: Rig | None = None) -> ScanOutcome:
-    """Capture the stations of session ``path`` that are not complete (``rig``: as for :func:`start_scan`)."""
+                progress: bool = True, rig: Rig | None = None,
+                stream: Callable[[Session], Any] | None = None) -> ScanOutcome:
+    """Capture the stations of session ``path`` that are not complete (``rig``, ``stream``: as for
+    :func:`start_scan`; the stations captured before are streamed first)."""
     session = Session(path)
     m = session.manifest
     if method is not None and method != m.method:
@@ -208,5 +236,5 @@ def resume_scan(path: str | Path, *, method: str | None = None, views: int | Non
         if tuple(fresh) != m.stations:
             raise ScannerError(f"the stations of {path} differ from what this version of method {m.method!r} "
                                f"plans; resume it with the scanner version that started it ({m.software})")
-        summary = _capture(session, rig, scan_method, rig_file.faults, progress)
-    return ScanOutcome(session, summary)
+        summary, streaming = _capture(session, rig, scan_method, rig_file.faults, progress, stream)
+    return ScanOutcome(session, summary, streaming)
