@@ -142,6 +142,10 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         "working_radius_m": config.working_radius_m,
         "working_height_m": config.working_height_m,
         "turntable_repeatability_deg": config.angle_error_std_deg,
+        # How fast it captures (a rig file's [timing] section; the simulator shows one pattern a frame).
+        "timing": {"projector_rate_hz": 60.0, "projector_latency_s": config.projector_latency_s,
+                   "turntable_speed_deg_s": config.turntable_speed_deg_s,
+                   "turntable_settle_s": config.turntable_settle_s},
     }
     log.info("simulated rig: %s", description)
     laser = SimLineLaser(world, seed=seed)

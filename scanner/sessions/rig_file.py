@@ -9,6 +9,8 @@
     [laser]      backend = ..., same port as the turntable: the same board drives both
     [scan]       method, views or angles_deg, exposures_s, working volume, [scan.options]
     [faults]     the fields of scanner.sessions.capture.FaultPolicy
+    [timing]     how fast the rig captures: projector_rate_hz, projector_latency_s, turntable_speed_deg_s,
+                 turntable_settle_s (TimingSection; the capture time a station implies)
     [sim]        object, up, seed, camera_width, [sim.options]: used when any backend is "sim"
 
 A device's settings are the keyword arguments of its driver class (checked
@@ -50,7 +52,7 @@ BACKENDS: dict[str, dict[str, str | None]] = {
 }
 #: Backends that are boards with ``.turntable`` and ``.laser`` on one connection.
 BOARDS = ("horus", "fabscan")
-TOP_KEYS = ("name", "description", "calibration", *BACKENDS, "scan", "faults", "sim")
+TOP_KEYS = ("name", "description", "calibration", *BACKENDS, "scan", "faults", "timing", "sim")
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,56 @@ class ScanSection:
 
 
 @dataclass(frozen=True)
+class TimingSection:
+    """The ``[timing]`` section: how long the rig takes to capture a station.
+
+    Defaults are those of a typical desktop rig (and of the simulated one): a
+    projector refreshed at 60 Hz, its image showing two frames (33 ms) after it
+    is sent, one camera frame per pattern, and a stepper turntable turning at
+    30 deg/s that settles for 0.2 s. With them a 16-station Gray-code scan (42
+    patterns, 22.5 deg steps) takes 0.70 + 0.03 + 0.75 + 0.2 = 1.68 s a station.
+
+    Attributes
+    ----------
+    projector_rate_hz : float
+        Patterns shown (and frames taken) per second.
+    projector_latency_s : float
+        Delay from sending a pattern to the projector showing it (once per station: the
+        patterns follow each other at the projector's rate).
+    turntable_speed_deg_s : float
+    turntable_settle_s : float
+        Wait after a move before the first frame.
+    """
+
+    projector_rate_hz: float = 60.0
+    projector_latency_s: float = 2 / 60
+    turntable_speed_deg_s: float = 30.0
+    turntable_settle_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("projector_rate_hz", "turntable_speed_deg_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("projector_latency_s", "turntable_settle_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must not be negative, got {getattr(self, name)}")
+
+    def station_s(self, frames: int, step_deg: float) -> float:
+        """Capture time of a station of ``frames`` frames reached by a ``step_deg`` turn."""
+        return (frames / self.projector_rate_hz + self.projector_latency_s
+                + abs(step_deg) / self.turntable_speed_deg_s + self.turntable_settle_s)
+
+
+def rig_timing(rig_file: RigFile, description: dict | None = None) -> TimingSection:
+    """The rig's timing: the rig file's ``[timing]``, else what the rig's devices state (a simulated
+    rig's ``description["timing"]``), else :class:`TimingSection`'s defaults."""
+    if "timing" in tomllib.loads(rig_file.text) or not (description or {}).get("timing"):
+        return rig_file.timing
+    return TimingSection(**{k: float(v) for k, v in description["timing"].items()
+                            if k in TimingSection.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
 class SimSection:
     """The ``[sim]`` section: the simulated world's object and settings."""
 
@@ -121,6 +173,7 @@ class RigFile:
     faults: FaultPolicy = field(default_factory=FaultPolicy)
     sim: SimSection | None = None
     name: str = ""
+    timing: TimingSection = TimingSection()
 
     def devices(self) -> list[DeviceSpec]:
         return [d for d in (self.camera, self.projector, self.turntable, self.laser) if d is not None]
@@ -165,9 +218,13 @@ def parse_rig_file(text: str, *, path: Path) -> RigFile:
         raise ScannerError(f"calibration in {where} must be a file name (a string)")
     if not isinstance(data.get("name", ""), str):
         raise ScannerError(f"name in {where} must be a string")
+    try:
+        timing = _section(TimingSection, data.get("timing", {}), f"[timing] of {where}")
+    except (TypeError, ValueError) as e:
+        raise ScannerError(f"[timing] of {where}: {e}") from None
     rig = RigFile(path, text, devices["camera"], devices.get("projector"), devices.get("turntable"),
                   devices.get("laser"), None if calibration is None else (base / calibration).resolve(),
-                  scan, faults, sim, data.get("name", ""))
+                  scan, faults, sim, data.get("name", ""), timing)
     from scanner.methods import method_class
     method_class(scan.method).with_options(dict(scan.options))   # unknown methods and options fail here
     try:

@@ -113,6 +113,37 @@ def test_a_killed_scan_resumes_to_the_same_mesh_without_recapturing(reference, t
     assert_same_vertices(session_path / "mesh.ply", ref.path / "mesh.ply")
 
 
+def test_a_killed_streaming_scan_resumes_to_the_same_mesh(reference, tmp_path):
+    """Killed while stations are reconstructed beside the capture: the session is as resumable as
+    without streaming (the scans stage is not marked complete), and the resumed run, streaming the
+    stations of the first run first, ends with the uninterrupted scan's range scans and mesh."""
+    rig, ref = reference
+    session_path = tmp_path / "S"
+    proc = start("--rig", str(rig), "--out", str(session_path))
+    wait_for_stations(proc, session_path, 3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    session = Session(session_path)
+    assert session.validate() == []
+    done = session.completed_indices()
+    assert 3 <= len(done) < len(session.stations), "the scan finished before it was killed"
+    assert not (session_path / "scans" / "index.json").exists() and not (session_path / "mesh.ply").exists()
+
+    resumed = subprocess.run([sys.executable, "-m", "scanner.cli", "scan", "--resume", str(session_path),
+                              "--no-progress"], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                             capture_output=True, text=True, check=False)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "s after the last frame" in resumed.stdout
+    assert checksums(session) == checksums(ref)
+    for st in ref.stations:
+        a = RangeScan.load(ref.path / "scans" / f"station_{st.index:03d}.npz")
+        b = RangeScan.load(session_path / "scans" / f"station_{st.index:03d}.npz")
+        assert np.array_equal(a.valid, b.valid) and np.array_equal(a.points[a.valid], b.points[b.valid])
+    record = json.loads((session_path / "reconstruction.json").read_text())
+    assert 0 < record["timings_s"]["mesh_after_last_frame"] < 60
+    assert_same_vertices(session_path / "mesh.ply", ref.path / "mesh.ply")
+
+
 @pytest.mark.parametrize("sig, code, what", [(signal.SIGINT, 130, "interrupted"),
                                              (signal.SIGTERM, 143, r"terminated \(SIGTERM\)")])
 def test_an_interrupted_scan_says_how_to_resume(tmp_path, sig, code, what):
