@@ -17,7 +17,7 @@ cannot be written with array primitives; compiled (``nogil``, so the strips
 still run in threads; ``cache=True``, so it is compiled once per machine) it
 reads each frame row once. The arithmetic is integer or exact (comparisons,
 absolute differences, minima), so its results are those of the array version
-bit for bit (``tests/scanner/decoding/test_kernels_reference.py``).
+bit for bit (``tests/scanner/test_kernels_reference.py``).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ gathers of every edge's frames, two running scans and a fancy-indexed lookup
 per pixel, about 0.24 s a 1280x1024 view; a loop along each line does it in one
 read of the line (``cache=True``: compiled once per machine). The arithmetic is
 the array version's, float32 for float32, so the coordinates are the same bit
-for bit (``tests/scanner/decoding/test_kernels_reference.py``).
+for bit (``tests/scanner/test_kernels_reference.py``).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ blocks (:func:`scanner.fusion.tsdf_kernel.integrate_blocks`), and the blocks
 near the view's points are found by another
 (:func:`scanner.fusion.tsdf_kernel.mark_blocks`); the numpy version of both
 (about 0.11 s a 1280x1024 view) is kept as the reference of
-``tests/scanner/fusion/test_kernels_reference.py``, which the compiled one matches
+``tests/scanner/test_kernels_reference.py``, which the compiled one matches
 bit for bit.
 
 Signed distances are projective: ``sdf = depth(pixel) - z(voxel)`` along the
@@ -126,7 +126,7 @@ class TsdfVolume:
             blocks = np.argwhere(grid)
         return (blocks + lo // per_block).astype(np.int32)
 
-    def integrate(self, scan: RangeScan, *, weights: np.ndarray | None = None) -> int:
+    def integrate(self, scan: RangeScan, weights: np.ndarray | None = None) -> int:
         """Fuse one view, using its ``turntable_from_camera`` pose and per-pixel weights.
 
         Parameters

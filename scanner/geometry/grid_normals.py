@@ -8,7 +8,7 @@ million-point planes (differences, counts, the cross product, norms, signs), abo
 0.13 s a 1280x1024 view. One compiled pass per pixel (``cache=True``: compiled once
 per machine) reads each neighbour once. It keeps the float32 arithmetic of the
 array version operation for operation, so the normals are the same bit for bit
-(``tests/scanner/geometry/test_kernels_reference.py`` compares them).
+(``tests/scanner/test_kernels_reference.py`` compares them).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ float32 where it was float32 (the projector model of
 rounded to float32 as numpy did), float64 for the plane intersection and the
 confidence. The bilinear lookup stays OpenCV's ``remap`` and the trigonometry
 numpy's, so the range scans are those of the array version
-(``tests/scanner/geometry/test_kernels_reference.py``).
+(``tests/scanner/test_kernels_reference.py``).
 """
 
 from __future__ import annotations
