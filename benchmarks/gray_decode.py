@@ -286,8 +286,9 @@ def main(argv=None) -> int:
     runs = args.runs
     opencv_runs = args.opencv_runs or runs
     pw, ph = PROJECTOR
-    result: dict = {"ours_ms": None, "opencv_ms": None, "floor_ms": None, "speedup_vs_opencv": None,
-                    "ratio_to_floor": None, "runs": runs,
+    result: dict = {"ours_ms": None, "opencv_cpp_ms_per_view": None, "speedup_vs_opencv_cpp": None,
+                    "floor_ms": None, "ratio_to_floor": None,
+                    "opencv_ms": None, "speedup_vs_opencv": None, "runs": runs,
                     "camera": f"{CAMERA[0]}x{CAMERA[1]}", "projector": f"{pw}x{ph}"}
     error = None
     with tempfile.TemporaryDirectory(prefix="scanner-bench-") as tmp:
@@ -381,6 +382,9 @@ def main(argv=None) -> int:
                     if k in cv:
                         result[k] = cv[k]
                 if "opencv_cpp_stereo_decode_ms" in cv:
+                    # The headline: OpenCV's C++ decoder per view (its stereo decode() decodes two views).
+                    result["opencv_cpp_ms_per_view"] = cv["opencv_cpp_stereo_decode_ms"] / 2
+                    result["speedup_vs_opencv_cpp"] = result["opencv_cpp_ms_per_view"] / ours_ms
                     result["opencv_cpp_stereo_decode_note"] = (
                         "reference only: C++ decode() given the same view as both cameras (C++ getProjPixel on "
                         "both views' lit pixels plus the disparity map, no Python per-pixel overhead); "
@@ -399,6 +403,9 @@ def main(argv=None) -> int:
                     "agreement_row": float(((dec.row == cv_row) & both).sum() / nb) if nb else None,
                     "opencv_within_1px_of_truth": accuracy(cv_col, cv_row, cv_valid),
                 })
+                if result.get("speedup_vs_opencv_cpp") is not None:
+                    log(f"OpenCV C++ decode(): {result['opencv_cpp_ms_per_view']:.1f} ms per view; ours is "
+                        f"{result['speedup_vs_opencv_cpp']:.1f}x faster")
                 log(f"OpenCV: {cv['opencv_ms']:.0f} ms median; speedup {result['speedup_vs_opencv']:.1f}x; "
                     f"agreement {result['agreement']:.4f} on {nb} pixels valid for both")
 

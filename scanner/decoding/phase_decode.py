@@ -222,8 +222,10 @@ def decode_phase_shift(frames: np.ndarray | list[np.ndarray], sequence: PhaseShi
                      for lv in range(len(sequence.periods_px[axis]))] for axis in sequence.axes}
     gray = None
     if sequence.unwrapping == "gray":
-        gray = decode_gray_code([frames[i] for i in sequence.gray_frame_indices()], sequence.gray_sequence(),
-                                options=options.gray)
+        indices = list(sequence.gray_frame_indices())
+        gray = (decode_gray_code(frames, sequence.gray_sequence(), options=options.gray, frame_indices=indices)
+                if isinstance(frames, np.ndarray) and frames.ndim == 3 else
+                decode_gray_code([frames[i] for i in indices], sequence.gray_sequence(), options=options.gray))
     res = PhaseDecoding(*(np.full(shape, np.nan, np.float32) for _ in range(2)),
                         *(np.zeros(shape, bool) for _ in range(2)),
                         *(np.zeros(shape, np.float32) for _ in range(4)),
