@@ -270,3 +270,29 @@ def test_odometry_information_is_about_the_turntable_axis():
     assert e @ info @ e == pytest.approx(1.0)
     assert np.deg2rad(0.01) ** 2 * info[0, 0] == pytest.approx(1.0)
     assert 1e-8 * info[5, 5] == pytest.approx(1.0)
+
+
+def test_alignments_computed_ahead_give_the_same_poses_and_are_not_recomputed(refined, monkeypatch):
+    """Streaming fills an AlignmentCache view by view; registering with it gives the poses of a
+    registration from scratch and aligns only what the cache lacks (and what no longer fits)."""
+    from scanner.registration import alignment_cache
+    from scanner.registration.alignment_cache import AlignmentCache
+    from scanner.registration.multiview import icp_settings, ring_pairs
+
+    initial, result = refined
+    cache = AlignmentCache()
+    n = len(initial)
+    for view in range(n):
+        cache.prefetch({i: s for i, s in enumerate(initial[:view + 1])}, ring_pairs(n, view, POOR_TURNTABLE),
+                       voxel_m=POOR_TURNTABLE.voxel_m, **icp_settings(POOR_TURNTABLE))
+    calls = []
+    real = alignment_cache.align_pair
+    monkeypatch.setattr(alignment_cache, "align_pair", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = register_views(initial, options=POOR_TURNTABLE, cache=cache)
+    assert calls == []                                   # every ring edge was computed ahead
+    for a, b in zip(again.poses, result.poses):
+        assert np.allclose(a, b, atol=1e-9)
+    moved = [s.with_pose(frames.rotation_z(0.3) @ s.turntable_from_camera) if i == 2 else s
+             for i, s in enumerate(initial)]
+    register_views(moved, options=POOR_TURNTABLE, cache=cache)
+    assert len(calls) == 4                               # the edges of the changed view, recomputed

@@ -156,3 +156,50 @@ def test_frames_after_a_pattern_change_are_discarded_when_asked(tmp_path):
     seqs = [f.sequence for f in rec.frames]
     assert np.all(np.diff(seqs) == 3)           # two frames thrown away before each stored one
     assert session.validate() == []
+
+
+def _as_png_session(src: Path, dst: Path) -> None:
+    """``src`` as a session made before Zstandard TIFF frames: PNG files, format version 1."""
+    import shutil
+
+    from scanner.io.frames import decode_frame, write_frame
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("scans", "poses.json", "mesh.ply", "*.json.tmp"))
+    manifest = json.loads((dst / "session.json").read_text())
+    manifest["version"] = 1
+    del manifest["frame_format"]
+    (dst / "session.json").write_text(json.dumps(manifest))
+    for record_path in sorted(dst.glob("frames/station_*/station.json")):
+        record = json.loads(record_path.read_text())
+        for f in record["frames"]:
+            old = record_path.parent / f["file"]
+            f["file"] = old.with_suffix(".png").name
+            f["sha256"] = write_frame(record_path.parent / f["file"], decode_frame(old.read_bytes(), old.name))
+            old.unlink()
+        record_path.write_text(json.dumps(record))
+
+
+def test_sessions_with_png_frames_stay_readable_and_resumable(captured, tmp_path):
+    tmp, outcome = captured
+    _as_png_session(tmp / "S", tmp_path / "P")
+    old = Session(tmp_path / "P")
+    assert old.manifest.frame_format == "png" and old.validate() == []
+    names = [f.name for f in outcome.session.stations[1].frames]
+    assert np.array_equal(old.load_frames(1, names), outcome.session.load_frames(1, names))
+    old.record_path(2).unlink()                           # a station to capture again: as PNG, like the rest
+    resume_scan(tmp_path / "P", progress=False)
+    assert {p.suffix for p in (tmp_path / "P" / "frames").rglob("0*_*")} == {".png"}
+    assert old.validate() == [] and old.completed_indices() == [0, 1, 2]
+    assert sum(s.count for s in reconstruct_session(old, progress=False).scans) > 0
+
+
+def test_timing_section_gives_the_capture_time_of_a_station(tmp_path):
+    from scanner.sessions.rig_file import TimingSection, load_rig_file, rig_timing
+
+    default = load_rig_file(write_rig(tmp_path))
+    assert rig_timing(default, {"timing": {"projector_rate_hz": 30.0}}).projector_rate_hz == 30.0   # the rig's own
+    assert TimingSection().station_s(42, 22.5) == pytest.approx(42 / 60 + 2 / 60 + 0.75 + 0.2)
+    fast = load_rig_file(write_rig(tmp_path, extra="[timing]\nprojector_rate_hz = 120\nturntable_settle_s = 0\n"))
+    assert rig_timing(fast, {"timing": {"projector_rate_hz": 30.0}}).station_s(42, 22.5) == \
+        pytest.approx(42 / 120 + 2 / 60 + 0.75)
+    with pytest.raises(ScannerError, match="projector_rate_hz must be positive"):
+        load_rig_file(write_rig(tmp_path, extra="[timing]\nprojector_rate_hz = 0\n"))
