@@ -165,6 +165,14 @@ def test_an_interrupted_scan_says_how_to_resume(tmp_path, sig, code, what):
 
 def test_scan_and_reconstruct_commands(reference, tmp_path, capsys):
     rig, ref = reference
+    import shutil
+    copy = tmp_path / "copy"
+    shutil.copytree(ref.path, copy)
+    for extra in (["--no-stream"], []):        # nothing left to capture: reconstructed after, or streamed
+        (copy / "mesh.ply").unlink()
+        assert main(["scan", "--resume", str(copy), "--no-progress", *extra]) == 0
+        assert "0 captured now, 6 already" in capsys.readouterr().out
+        assert_same_vertices(copy / "mesh.ply", ref.path / "mesh.ply")
     assert main(["reconstruct", str(ref.path), "--from-stage", "mesh", "--out", str(tmp_path / "m.ply"),
                  "--no-progress"]) == 0
     assert "mesh: " in capsys.readouterr().out
