@@ -123,3 +123,22 @@ def decode_axis_rows(frames, r0, r1, pairs, lit, thr, off_max, n, xor_base, top,
         if lit_out.size:
             for x in range(w):
                 lit_out[r, x] = lit[r, x] != 0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def prepare_rows(white, black, lit_lut, sat_lut, thr_lut, off_lut, modulation, lit, thr, off_max):
+    """Per pixel of integer frames: ``white - black`` (saturating), the lit mask, the bit threshold and
+    the highest plausible "off" reading, through lookup tables by modulation (and white) that
+    OpenCV's own arithmetic filled (so its rounding is kept exactly)."""
+    h, w = white.shape
+    top = off_lut.shape[0] - 1
+    for y in range(h):
+        for x in range(w):
+            wv = np.int64(white[y, x])
+            bv = np.int64(black[y, x])
+            m = wv - bv if wv > bv else 0
+            modulation[y, x] = m
+            lit[y, x] = lit_lut[m] & sat_lut[wv]
+            thr[y, x] = thr_lut[m]
+            o = bv + np.int64(off_lut[m])
+            off_max[y, x] = min(top, o)

@@ -33,6 +33,7 @@ separation extra frames per view.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -42,7 +43,7 @@ import cv2
 import numpy as np
 
 from calibration.errors import ScannerError
-from scanner.decoding.gray_kernel import decode_axis_rows
+from scanner.decoding.gray_kernel import decode_axis_rows, prepare_rows
 from scanner.decoding.robust import mixed_pixel_mask
 
 
@@ -291,10 +292,11 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         row_contrast=np.zeros(shape, dtype))
     white, black = index["white"], index["black"]
     xor = -1 if sequence.xor_base_bit is None else int(sequence.xor_base_bit)
+    luts = _lookup_tables(dtype, options, scale) if dtype.kind == "u" else None
 
     def strip(r0: int) -> None:
         rows = slice(r0, min(r0 + _STRIP_ROWS, h))
-        _decode_rows(stack, white, black, axes, options, scale, res, rows, xor)
+        _decode_rows(stack, white, black, axes, options, scale, res, rows, xor, luts)
 
     starts = range(0, h, _STRIP_ROWS)
     if len(starts) > 1 and _WORKERS > 1:
@@ -320,12 +322,12 @@ _WORKERS = min(2, os.cpu_count() or 1)
 _OFF_TOLERANCE = 0.85
 
 
-def _decode_rows(frames: np.ndarray, white_i: int, black_i: int, axes, options: GrayDecodeOptions,
-                 scale: float, res: GrayCodeDecoding, rows: slice, xor_base_bit: int) -> None:
-    """Decode one strip of rows into ``res`` (see :func:`decode_gray_code`)."""
-    white, black = frames[white_i, rows], frames[black_i, rows]
+def _thresholds(white: np.ndarray, black: np.ndarray, options: GrayDecodeOptions, scale: float,
+                modulation: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """``white - black`` (saturating), the lit mask (0/255), the bit threshold and the largest
+    plausible "off" reading, with OpenCV's arithmetic."""
     dtype = white.dtype
-    modulation = cv2.subtract(white, black, dst=res.modulation[rows])  # saturating
+    modulation = cv2.subtract(white, black, dst=modulation)  # saturating
     lit = cv2.compare(modulation, options.min_modulation * scale, cv2.CMP_GE)  # 0/255 masks below
     if options.saturation_level is not None and dtype.kind == "u":
         cv2.min(lit, cv2.compare(white, options.saturation_level * scale, cv2.CMP_LT), dst=lit)
@@ -337,6 +339,32 @@ def _decode_rows(frames: np.ndarray, white_i: int, black_i: int, axes, options: 
     # next to a stripe edge (0.5 linear through a gamma-2.2 camera: 0.73). More means light that
     # does not follow the pattern (interreflection, subsurface scattering, motion).
     off_max = cv2.add(black, cv2.multiply(modulation, _OFF_TOLERANCE))
+    return modulation, lit, thr, off_max
+
+
+def _lookup_tables(dtype: np.dtype, options: GrayDecodeOptions, scale: float) -> tuple[np.ndarray, ...]:
+    """For integer frames: :func:`_thresholds` as tables by modulation (lit, threshold, the "off"
+    margin) and by white (not saturated), filled by OpenCV itself on every possible value."""
+    levels = np.arange(np.iinfo(dtype).max + 1, dtype=dtype).reshape(1, -1)
+    zero = np.zeros_like(levels)
+    _, lit, thr, off = _thresholds(levels, zero, dataclasses.replace(options, saturation_level=None), scale)
+    sat = np.full(levels.shape, 255, np.uint8)
+    if options.saturation_level is not None:
+        sat = cv2.compare(levels, options.saturation_level * scale, cv2.CMP_LT)
+    return lit.ravel(), sat.ravel(), thr.ravel(), off.ravel()
+
+
+def _decode_rows(frames: np.ndarray, white_i: int, black_i: int, axes, options: GrayDecodeOptions,
+                 scale: float, res: GrayCodeDecoding, rows: slice, xor_base_bit: int, luts) -> None:
+    """Decode one strip of rows into ``res`` (see :func:`decode_gray_code`)."""
+    white, black = frames[white_i, rows], frames[black_i, rows]
+    dtype = white.dtype
+    if luts is None:                    # float32 frames
+        _, lit, thr, off_max = _thresholds(white, black, options, scale, res.modulation[rows])
+    else:                               # integer frames: one pass through OpenCV-made tables
+        lit = np.empty(white.shape, np.uint8)
+        thr, off_max = np.empty_like(white), np.empty_like(white)
+        prepare_rows(white, black, *luts, res.modulation[rows], lit, thr, off_max)
     top = np.iinfo(dtype).max if dtype.kind == "u" else np.finfo(dtype).max
     lit_out = res.lit[rows]
     for axis, n, pairs in axes:
