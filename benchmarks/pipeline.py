@@ -28,11 +28,11 @@ object (see benchmarks/README.md).
                                             [--runs 3] [--stations 3] [--keep DIR]
 """
 
+# ruff: noqa: B023  (the timed lambdas are called at once, inside the loop that binds their variables)
 from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import logging
 import os
 import statistics
@@ -47,7 +47,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT))
-from _common import emit_json, log  # noqa: E402
+from _common import emit_json, log
 
 RIG = """
 [camera]
@@ -154,6 +154,8 @@ def stage_times(method_name: str, session, stations: list[int], runs: int, calib
         raw[kind].setdefault(stage, []).extend(r[2])
         return r[3]
 
+    if method_name not in ("gray", "phase"):
+        return _method_stage_times(method, session, stations, runs, calibration, volume, TsdfVolume(voxel_m=voxel))
     for index in stations:
         rec = session.read_record(index)
         names = [s.name for s in seq.specs]
@@ -195,6 +197,35 @@ def stage_times(method_name: str, session, stations: list[int], runs: int, calib
                      for stage, v in acc[kind].items()}
     out["raw_wall_ms"] = raw
     return out
+
+
+def _method_stage_times(method, session, stations, runs, calibration, volume, tsdf) -> dict:
+    """Other methods (colour): the method's own stage timings of each station (no reference code)."""
+    from scanner.methods.base import StationFrames
+    from scanner.sessions.streaming import _OneStation
+
+    acc: dict = {}
+    for index in stations:
+        rec = session.read_record(index)
+        reader = _OneStation(session, StationFrames(index, rec.angle_deg, tuple(f.name for f in rec.frames)))
+        for _ in range(runs):
+            c, t = time.process_time(), time.perf_counter()
+            (ms,) = list(method.range_scans(reader, calibration, volume=volume))
+            acc.setdefault("view_total", {"wall": [], "cpu": []})
+            acc["view_total"]["wall"].append((time.perf_counter() - t) * 1e3)
+            acc["view_total"]["cpu"].append((time.process_time() - c) * 1e3)
+            for k, v in ms.timings_s.items():
+                acc.setdefault(k, {"wall": [], "cpu": []})["wall"].append(v * 1e3)
+        c, t = time.process_time(), time.perf_counter()
+        tsdf.integrate(ms.scan)
+        acc.setdefault("integrate", {"wall": [], "cpu": []})
+        acc["integrate"]["wall"].append((time.perf_counter() - t) * 1e3)
+        acc["integrate"]["cpu"].append((time.process_time() - c) * 1e3)
+    new = {k: {"wall_ms": statistics.median(v["wall"]),
+               "cpu_ms": statistics.median(v["cpu"]) if v["cpu"] else None} for k, v in acc.items()}
+    # The per-view path: the view's load and processing (view_total) plus the integration.
+    return {"new": new, "previous": {}, "raw_wall_ms": {k: v["wall"] for k, v in acc.items()},
+            "sum": ("view_total", "integrate")}
 
 
 def capture_session(method: str, views: int, width: int, folder: Path):
@@ -243,13 +274,13 @@ def main() -> int:
             stations = list(range(min(args.stations, len(m.stations))))
             log(f"{method}: timing the stages on stations {stations}, {args.runs} runs each")
             stages = stage_times(method, session, stations, args.runs, session.calibration)
-            per_view = ("load", "decode", "subpixel", "triangulate", "crop", "integrate")
+            per_view = stages.get("sum", ("load", "decode", "subpixel", "triangulate", "crop", "integrate"))
             processing = sum(stages["new"][s]["wall_ms"] for s in per_view if s in stages["new"])
-            processing_cpu = sum(stages["new"][s]["cpu_ms"] for s in per_view if s in stages["new"])
+            processing_cpu = sum(stages["new"][s]["cpu_ms"] or 0.0 for s in per_view if s in stages["new"])
             previous = sum(stages["previous"][s]["wall_ms"] for s in per_view if s in stages["previous"])
             log(f"{method}: registration of {len(recon.scans)} views offline")
             reg_options = default_options(session).registration
-            reg_wall, reg_cpu, reg_raw, _ = timed(lambda: register_views(recon.scans, options=reg_options), 1)
+            reg_wall, reg_cpu, _, _ = timed(lambda: register_views(recon.scans, options=reg_options), 1)
             formats = frame_formats(session, 0, folder, args.runs)
             result["methods"][method] = {
                 "frames_per_view": frames,
@@ -262,13 +293,13 @@ def main() -> int:
                 "capture_s_per_view": capture_per_view,
                 "capture_timing": {k: getattr(timing, k) for k in timing.__dataclass_fields__},
                 "processing_to_capture_ratio": processing / 1e3 / capture_per_view,
-                "previous_processing_to_capture_ratio": previous / 1e3 / capture_per_view,
+                "previous_processing_to_capture_ratio": previous / 1e3 / capture_per_view if previous else None,
                 "mesh_after_last_frame_s": recon.timings_s.get("mesh_after_last_frame"),
                 "after_last_frame_s": {k: recon.timings_s.get(k) for k in ("registration", "fusion_meshing")},
                 "simulated_capture_wall_s": capture_s,
                 "registration_offline_s": reg_wall / 1e3, "registration_offline_cpu_s": reg_cpu / 1e3,
                 "frame_formats": formats,
-                "mesh_triangles": int(len(recon.triangles)),
+                "mesh_triangles": len(recon.triangles),
             }
             log(f"{method}: processing {processing:.0f} ms/view (previous code {previous:.0f}), capture "
                 f"{capture_per_view:.2f} s/view: ratio {processing / 1e3 / capture_per_view:.3f}; mesh "
