@@ -295,6 +295,7 @@ def main() -> int:
                 "processing_to_capture_ratio": processing / 1e3 / capture_per_view,
                 "previous_processing_to_capture_ratio": previous / 1e3 / capture_per_view if previous else None,
                 "mesh_after_last_frame_s": recon.timings_s.get("mesh_after_last_frame"),
+                "mesh_after_last_frame_cpu_s": recon.timings_s.get("mesh_after_last_frame_cpu"),
                 "after_last_frame_s": {k: recon.timings_s.get(k) for k in ("registration", "fusion_meshing")},
                 "simulated_capture_wall_s": capture_s,
                 "registration_offline_s": reg_wall / 1e3, "registration_offline_cpu_s": reg_cpu / 1e3,

@@ -20,7 +20,7 @@ import json
 import logging
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +56,7 @@ class StreamedScans:
     method: ScanMethod
     cache: AlignmentCache | None = None
     last_frame_time: float | None = None
-    extra: dict = field(default_factory=dict)
+    last_frame_cpu_s: float | None = None       # ``process_time`` then (CPU seconds of this process)
 
 
 def default_voxel_m(camera_width: int) -> float:
@@ -190,6 +190,8 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
               comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
     if streamed is not None and streamed.last_frame_time is not None:
         timings["mesh_after_last_frame"] = time.perf_counter() - streamed.last_frame_time
+        if streamed.last_frame_cpu_s is not None:      # what a quiet machine would take, about
+            timings["mesh_after_last_frame_cpu"] = time.process_time() - streamed.last_frame_cpu_s
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}

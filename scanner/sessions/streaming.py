@@ -94,6 +94,7 @@ class StreamingReconstruction:
         self.scans: dict[int, list[MethodScan]] = {}
         self.per_view: dict[str, list[float]] = {}
         self.last_frame_time: float | None = None
+        self.last_frame_cpu_s: float | None = None
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="scanner-stream")
         self._jobs: list[Future] = []
@@ -109,7 +110,7 @@ class StreamingReconstruction:
 
     def submit(self, record: StationRecord) -> None:
         """Process station ``record.index`` (its record is written and its frames verified) in the worker."""
-        self.last_frame_time = time.perf_counter()
+        self.last_frame_time, self.last_frame_cpu_s = time.perf_counter(), time.process_time()
         if not self.enabled:
             return
         station = StationFrames(record.index, record.angle_deg, tuple(f.name for f in record.frames))
@@ -182,5 +183,5 @@ class StreamingReconstruction:
                                          mesh_path=mesh_path, progress=self.progress,
                                          calibration=self.calibration, work_dir=self.work,
                                          streamed=StreamedScans(scans, dict(self.per_view), self.method, self.cache,
-                                                                self.last_frame_time))
+                                                                self.last_frame_time, self.last_frame_cpu_s))
         return result
