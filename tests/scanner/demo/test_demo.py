@@ -57,7 +57,7 @@ def test_object_placed_is_the_input_moved_rigidly(demo_run):
 
 def test_rerun_resumes_without_recapturing(demo_run):
     out, options, report = demo_run
-    frames = sorted((out / "scan_gray" / "frames").rglob("*.png")) + sorted((out / "calibration").rglob("*.png"))
+    frames = sorted((out / "scan_gray" / "frames").rglob("*.tif")) + sorted((out / "calibration").rglob("*.png"))
     assert len(frames) > 8 * 42
     stamps = {p: p.stat().st_mtime_ns for p in frames}
     again = run_demo(options)
@@ -78,7 +78,7 @@ def test_incomplete_station_is_captured_again(tmp_path):
     run_demo(options)
     station = tmp_path / "scan_gray" / "frames" / "station_001"
     (station / "station.json").unlink()          # as if the process died before the station was complete
-    first = sorted(station.glob("*.png"))[0]
+    first = sorted(station.glob("0*_*"))[0]             # a frame file (Zstandard TIFF)
     first.write_bytes(b"half a file")
     report = run_demo(options)
     assert json.loads((station / "station.json").read_text())["index"] == 1
