@@ -342,13 +342,15 @@ def main(argv=None) -> int:
         buf = np.empty_like(frames)
         floor_ms, floor_runs, _ = time_ms(lambda: np.copyto(buf, frames), runs=max(runs, 5))
         log(f"floor (copy of {frames.nbytes / 1e6:.1f} MB): {floor_ms:.2f} ms median")
-        # The ratio from interleaved pairs (a decode, then a copy): both see the same machine load.
+        # Also from interleaved pairs (one decode, then one copy: both see the same moment's load, but
+        # each decode starts cold, after the copy has flushed the caches).
         pairs = [(time_ms(lambda: decode_gray_code(frames, seq), runs=1, warmup=0)[0],
                   time_ms(lambda: np.copyto(buf, frames), runs=1, warmup=0)[0]) for _ in range(max(runs, 5))]
         ratio = float(np.median([d / c for d, c in pairs]))
-        log(f"ratio to the floor, median of {len(pairs)} interleaved pairs: {ratio:.2f}")
-        result.update({"ours_ms": ours_ms, "floor_ms": floor_ms, "ratio_to_floor": ratio,
-                       "ratio_to_floor_of_medians": ours_ms / floor_ms, "ratio_pairs_ms": pairs,
+        log(f"ratio to the floor {ours_ms / floor_ms:.2f} (medians); {ratio:.2f} as the median of "
+            f"{len(pairs)} interleaved cold pairs")
+        result.update({"ours_ms": ours_ms, "floor_ms": floor_ms, "ratio_to_floor": ours_ms / floor_ms,
+                       "ratio_to_floor_interleaved": ratio, "ratio_pairs_ms": pairs,
                        "ours_single_thread_ms": ours_1t_ms, "ours_threads": nthreads,
                        "ours_runs_ms": ours_runs, "floor_runs_ms": floor_runs,
                        "frames": int(frames.shape[0]), "frame_bytes_total": int(frames.nbytes),
