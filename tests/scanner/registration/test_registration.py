@@ -196,19 +196,21 @@ def test_options_are_validated():
 def test_inconsistent_skip_edge_is_pruned(truth, monkeypatch):
     """A plausible but wrong ICP result on an uncertain edge is pruned by the line process."""
     from scanner.registration import multiview as registration
+    from scanner.registration.alignment_cache import AlignmentCache
 
     initial, _ = _perturb(truth)
-    pairwise, calls = registration.align_pair, []
-    wrong = [k for k, e in enumerate(registration._edge_list(N_VIEWS, RegistrationOptions())) if e[2] == "skip"][3]
+    edges = registration._edge_list(N_VIEWS, RegistrationOptions())
+    wrong = [k for k, e in enumerate(edges) if e[2] == "skip"][3]
+    pair = (edges[wrong][1], edges[wrong][0])          # (source, target)
+    aligned = AlignmentCache.align
 
-    def corrupted(source, target, **kwargs):
-        out = pairwise(source, target, **kwargs)
-        if len(calls) == wrong:  # 1.5 deg off, within max_correction_deg
-            out = dataclasses.replace(out, transformation=frames.rotation_z(1.5) @ out.transformation)
-        calls.append(1)
+    def corrupted(self, pairs, clouds, **kwargs):
+        out = aligned(self, pairs, clouds, **kwargs)
+        if pair in out:  # 1.5 deg off, within max_correction_deg
+            out[pair] = dataclasses.replace(out[pair], transformation=frames.rotation_z(1.5) @ out[pair].transformation)
         return out
 
-    monkeypatch.setattr(registration, "align_pair", corrupted)
+    monkeypatch.setattr(AlignmentCache, "align", corrupted)
     result = register_views(initial, options=POOR_TURNTABLE)
     bad = result.edges[wrong]
     assert bad.kind == "skip" and bad.accepted and bad.pruned
