@@ -44,6 +44,7 @@ import open3d as o3d
 
 from calibration import frames
 from calibration.errors import ScannerError
+from scanner.fusion.meshing import canonical_order
 from scanner.fusion.tsdf_kernel import integrate_blocks, mark_blocks, usable_cells
 from scanner.geometry.projection import projection_constants
 from scanner.geometry.range_scan import RangeScan
@@ -202,4 +203,4 @@ class TsdfVolume:
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         vertices = mesh.vertex.positions.numpy().astype(np.float64)
         triangles = mesh.triangle.indices.numpy().astype(np.int64)
-        return vertices, triangles
+        return canonical_order(vertices, triangles)

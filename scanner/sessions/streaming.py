@@ -27,6 +27,7 @@ streamed (``ScanMethod.streams``); they reconstruct after the capture.
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -39,10 +40,17 @@ from calibration.rig_calibration import RigCalibration
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions
 from scanner.methods.base import MethodScan, StationFrames
+from scanner.progress.events import artifact
 from scanner.registration.alignment_cache import AlignmentCache
 from scanner.registration.multiview import icp_settings, ring_pairs
 from scanner.sessions.folder import Session, StationRecord
-from scanner.sessions.reconstruct import StreamedScans, default_options, reconstruct_session
+from scanner.sessions.reconstruct import (
+    StreamedScans,
+    decoded_preview,
+    default_options,
+    preview_points,
+    reconstruct_session,
+)
 from scanner.sessions.start import session_method
 
 log = logging.getLogger(__name__)
@@ -134,6 +142,8 @@ class StreamingReconstruction:
                 for k, v in ms.timings_s.items():
                     self.per_view.setdefault(k, []).append(v)
             made.append(ms)
+            artifact("decoded_map", functools.partial(decoded_preview, ms), enabled=self.progress, label=ms.label)
+            artifact("points", functools.partial(preview_points, ms.scan), enabled=self.progress, label=ms.label)
             if ms.scan.count == 0:
                 log.warning("%s produced no points inside the working volume", ms.label)
         with self._lock:
