@@ -40,7 +40,7 @@ from calibration.rig_calibration import RigCalibration
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions
 from scanner.methods.base import MethodScan, StationFrames
-from scanner.progress.events import artifact
+from scanner.progress.events import artifact, task
 from scanner.registration.alignment_cache import AlignmentCache
 from scanner.registration.multiview import icp_settings, ring_pairs
 from scanner.sessions.folder import Session, StationRecord
@@ -134,18 +134,24 @@ class StreamingReconstruction:
 
     def _process(self, station: StationFrames) -> None:
         made = []           # a station captured again (a damaged one) replaces what it gave before
-        for ms in self.method.range_scans(_OneStation(self.session, station), self.calibration, volume=self.volume):
-            t = time.perf_counter()
-            ms.scan.save(self.work / "scans" / f"{ms.label}.npz")
-            with self._lock:
-                self.per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
-                for k, v in ms.timings_s.items():
-                    self.per_view.setdefault(k, []).append(v)
-            made.append(ms)
-            artifact("decoded_map", functools.partial(decoded_preview, ms), enabled=self.progress, label=ms.label)
-            artifact("points", functools.partial(preview_points, ms.scan), enabled=self.progress, label=ms.label)
-            if ms.scan.count == 0:
-                log.warning("%s produced no points inside the working volume", ms.label)
+        reader = _OneStation(self.session, station)
+        with task("range_scans", f"range scans ({self.method.name}), station {station.index} beside the capture",
+                  total=self.method.scan_count(1), unit="scan", enabled=self.progress) as bar:
+            for ms in self.method.range_scans(reader, self.calibration, volume=self.volume):
+                t = time.perf_counter()
+                ms.scan.save(self.work / "scans" / f"{ms.label}.npz")
+                with self._lock:
+                    self.per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
+                    for k, v in ms.timings_s.items():
+                        self.per_view.setdefault(k, []).append(v)
+                made.append(ms)
+                bar.advance(scan=ms.label, points=ms.scan.count)
+                artifact("decoded_map", functools.partial(decoded_preview, ms), enabled=self.progress,
+                         label=ms.label)
+                artifact("points", functools.partial(preview_points, ms.scan), enabled=self.progress,
+                         label=ms.label)
+                if ms.scan.count == 0:
+                    log.warning("%s produced no points inside the working volume", ms.label)
         with self._lock:
             self.scans[station.index] = made
         reg = self.options.registration
