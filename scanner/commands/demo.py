@@ -51,6 +51,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="trust the turntable's reported angles (skip ICP refinement)")
     demo.add_argument("--no-stream", action="store_true",
                       help="reconstruct each scan after its whole capture instead of station by station during it")
+    demo.add_argument("--quick", action="store_true",
+                      help="a first look in under a minute: a 320-pixel camera, 8 stops (48 for the laser), a "
+                           "shorter calibration session, no second reconstruction with the true calibration; "
+                           "--camera-width and --views still apply")
+    demo.add_argument("--keep-frames", choices=("decoded", "all", "none"), default="decoded",
+                      help="what stays on disk of the frames once used: decoded (default: the range scans, the "
+                           "frames that colour them and each calibration view's white frame; enough to resume "
+                           "and to reprocess from the range scans), all (to decode again with other options), "
+                           "none")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -81,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
                           rig_options=name_values(args.rig_option, option="--rig-option"),
                           method_options=name_values(args.method_option, option="--method-option"),
                           register=False if args.no_registration else None, true_calibration=args.true_calibration,
+                          quick=args.quick, keep_frames=args.keep_frames,
                           stream=not args.no_stream)
     with live_view(args, args.out), shown(not args.no_progress):
         report = run_demo(options)
@@ -97,6 +107,11 @@ def _print_summary(args: argparse.Namespace, report: dict) -> None:
               f"({acc['relative_to_diagonal']['accuracy_median'] * 100:.4f}% of the diagonal), "
               f"completeness {acc['completeness'] * 100:.1f}% within {acc['threshold_m'] * 1000:.2f} mm, "
               f"F-score {acc['f_score']:.3f}")
+    colour = report.get("colour")
+    if colour:
+        print(f"colour vs the true albedo: median delta E*ab {colour['delta_e_median']:.1f} after one exposure "
+              f"gain ({colour['exposure_gain']:.2f}), {colour['delta_e_median_as_stored']:.1f} as stored "
+              f"(CIELAB, {colour['vertices']} vertices)")
     true = report.get("accuracy_true_calibration")
     if true and true.get("accuracy_median_m"):
         print(f"with the true calibration instead of the estimated one: median "
@@ -110,3 +125,6 @@ def _print_summary(args: argparse.Namespace, report: dict) -> None:
                   f"{_f(row['median_pct_diagonal'], '.4f'):>7} {_f(row['completeness'], '.3f'):>8} "
                   f"{_f(row['f_score'], '.3f'):>5} {row['watertight']!s:>10} {_f(row['capture_s'], '.0f'):>9}")
     print(f"report: {args.out / 'report.json'}  total {report['timings_s']['total']:.1f} s")
+    size = sum(p.stat().st_size for p in args.out.rglob("*") if p.is_file())
+    print(f"on disk: {size / 1e6:.0f} MB in {args.out} (--keep-frames {args.keep_frames}"
+          + ("; 'all' keeps every frame, to decode again)" if args.keep_frames != "all" else ")"))

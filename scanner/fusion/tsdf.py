@@ -32,6 +32,15 @@ Signed distances are projective: ``sdf = depth(pixel) - z(voxel)`` along the
 optical axis (positive in front of the surface, i.e. in free space), with the
 depth of the nearest pixel. They are stored divided by the truncation distance,
 in [-1, 1], as Open3D's extraction expects.
+
+Colour (``colour=True``) is a four-channel attribute blended exactly as the
+distance is, with the same weights: each updated voxel averages ``(r, g, b, 1)``
+of its pixel's colour (``RangeScan.colour``) when the voxel lies within the
+truncation band and the pixel has a colour, and ``(0, 0, 0, 0)`` otherwise. The
+fourth channel is then the weighted share of the voxel's views that gave it a
+colour, and ``rgb / share`` the weighted mean colour of those views alone
+(pixels may have a distance and no colour, e.g. clipped in the white frame).
+:meth:`TsdfVolume.colour_at` interpolates it trilinearly at the mesh's vertices.
 """
 
 from __future__ import annotations
@@ -72,6 +81,8 @@ class TsdfVolume:
     block_count : int
         Initial number of 8x8x8-voxel blocks to reserve; the hash map grows as
         needed, at the cost of a rehash.
+    colour : bool
+        Also fuse the scans' colours (twice the memory of distances alone).
 
     Notes
     -----
@@ -80,7 +91,7 @@ class TsdfVolume:
     """
 
     def __init__(self, *, voxel_m: float, truncation_m: float | None = None, max_weight: float = 100.0,
-                 block_count: int = 20_000) -> None:
+                 block_count: int = 20_000, colour: bool = False) -> None:
         if voxel_m <= 0:
             raise ValueError(f"voxel_m must be positive, got {voxel_m}")
         self.voxel_m = float(voxel_m)
@@ -90,9 +101,13 @@ class TsdfVolume:
         self.max_weight = float(max_weight)
         self._block_m = self.voxel_m * _BLOCK_RESOLUTION
         self._device = o3d.core.Device("CPU:0")
+        self.colour = bool(colour)
+        names, channels = ("tsdf", "weight"), (1, 1)
+        if self.colour:     # not "color": Open3D would interpolate that one itself, as if it were plain RGB
+            names, channels = names + ("colour",), channels + (4,)
         self._vbg = o3d.t.geometry.VoxelBlockGrid(
-            attr_names=("tsdf", "weight"), attr_dtypes=(o3d.core.float32, o3d.core.float32),
-            attr_channels=((1), (1)), voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
+            attr_names=names, attr_dtypes=(o3d.core.float32,) * len(names),
+            attr_channels=channels, voxel_size=self.voxel_m, block_resolution=_BLOCK_RESOLUTION,
             block_count=int(block_count), device=self._device)
         self.views_integrated = 0
 
@@ -166,10 +181,18 @@ class TsdfVolume:
             tsdf[fresh_voxels] = 0.0
             weight[fresh_voxels] = 0.0
         buffers = buf.numpy().astype(np.int64).ravel()
+        colours, colour_attr = _NO_COLOUR, _NO_COLOUR_ATTR
+        if self.colour:
+            colour_attr = self._vbg.attribute("colour").numpy().reshape(-1, 4)
+            if fresh.size:
+                colour_attr[fresh_voxels] = 0.0
+            h, w = scan.valid.shape
+            colours = (np.full((h, w, 3), np.nan, np.float32) if scan.colour is None
+                       else np.ascontiguousarray(scan.colour, np.float32))
         args = (_BLOCK_RESOLUTION, np.float32(self.voxel_m), frames.invert(scan.turntable_from_camera),
                 projection_constants(scan.camera, np.float64), np.ascontiguousarray(scan.points, np.float32),
                 scan.valid, weights, self.truncation_m, np.float32(self.max_weight), tsdf, weight,
-                _NO_COLOUR, _NO_COLOUR_ATTR)
+                colours, colour_attr)
         # Blocks are independent: two threads take half each (the kernel releases the GIL).
         half = (len(keys) + 1) // 2
         if _WORKERS > 1 and len(keys) > 64:
@@ -180,6 +203,35 @@ class TsdfVolume:
             parts = [integrate_blocks(keys, buffers, 0, len(keys), *args)]
         self.views_integrated += 1
         return int(sum(parts))
+
+    def colour_at(self, points: np.ndarray) -> np.ndarray:
+        """Fused colour at turntable-frame ``points`` (N, 3), trilinear over the voxels that have one.
+
+        Returns (N, 3) float64, NaN where no neighbouring voxel has a colour (or without ``colour=True``).
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) / self.voxel_m
+        out = np.full((len(p), 3), np.nan)
+        if not self.colour or len(p) == 0 or self.block_count == 0:
+            return out
+        colour = self._vbg.attribute("colour").numpy().reshape(-1, 4)
+        base = np.floor(p).astype(np.int64)
+        frac = p - base
+        total = np.zeros((len(p), 4))
+        hashmap = self._vbg.hashmap()
+        for corner in np.ndindex(2, 2, 2):
+            voxel = base + corner
+            block = np.floor_divide(voxel, _BLOCK_RESOLUTION)
+            local = voxel - block * _BLOCK_RESOLUTION
+            buf, found = hashmap.find(o3d.core.Tensor(block.astype(np.int32), device=self._device))
+            found = found.numpy().astype(bool)
+            flat = (buf.numpy().astype(np.int64) * _BLOCK_RESOLUTION**3 + local[:, 0]
+                    + _BLOCK_RESOLUTION * local[:, 1] + _BLOCK_RESOLUTION**2 * local[:, 2])
+            flat = np.where(found, flat, 0)
+            tri = np.prod(np.where(np.array(corner) == 1, frac, 1.0 - frac), axis=1)
+            total += np.where(found, tri, 0.0)[:, None] * colour[flat]
+        have = total[:, 3] > 1e-4        # some weight of coloured views nearby
+        out[have] = total[have, :3] / total[have, 3:]
+        return out
 
     def extract_mesh(self, *, weight_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
         """Marching-cubes mesh of the zero level set.
@@ -196,9 +248,19 @@ class TsdfVolume:
             Turntable frame, metres.
         triangles : (T, 3) int64
         """
+        empty = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         if self.block_count == 0:
-            return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-        mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+            return empty
+        active = self._vbg.hashmap().active_buf_indices().numpy().astype(np.int64)
+        weight = self._vbg.attribute("weight").numpy().reshape(-1, _BLOCK_RESOLUTION**3)[active]
+        if not (weight >= weight_threshold).any():
+            return empty    # Open3D 0.20 fails on a volume with nothing to mesh instead of returning nothing
+        try:
+            mesh = self._vbg.extract_triangle_mesh(weight_threshold=float(weight_threshold))
+        except RuntimeError as e:
+            if "has shape {0}" not in str(e):
+                raise
+            return empty    # weights, but no zero crossing: Open3D 0.20 fails the same way
         if "positions" not in mesh.vertex or mesh.vertex.positions.shape[0] == 0:
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         vertices = mesh.vertex.positions.numpy().astype(np.float64)

@@ -10,9 +10,12 @@ does in float64 (:func:`scanner.geometry.projection.project_point`), and updated
 with the same float32 running average (Curless & Levoy), so the volume is that of
 the numpy version bit for bit. ``cache=True``: compiled once per machine.
 
-Room for colour: ``colours`` (one row of C channels per pixel) are blended into
-``colour_attr`` (one row per voxel) with the same weights as the signed distance;
-pass arrays with zero columns for none.
+Colour: with a ``colour_attr`` of four columns per voxel, each updated voxel
+blends ``(r, g, b, 1)`` of its pixel's ``colours`` where the voxel is within the
+truncation band and the colour is finite, else ``(0, 0, 0, 0)``, with the same
+weights as the signed distance (the fourth column is the colour's weight
+fraction, :meth:`scanner.fusion.tsdf.TsdfVolume.colour_at`); pass a
+``colour_attr`` with zero columns for none.
 """
 
 from __future__ import annotations
@@ -90,14 +93,14 @@ def integrate_blocks(keys, buffers, b0, b1, resolution, voxel_m, cam_from_tt, ca
     truncation_m : float
     max_weight : float32
     tsdf, weight : float32 arrays, updated in place
-    colours : (H, W, C) float32; colour_attr : (voxels, C) float32, updated in place (C may be 0)
+    colours : (H, W, 3) float32; colour_attr : (voxels, 4 or 0) float32, updated in place
     """
     r00, r01, r02, r03 = cam_from_tt[0, 0], cam_from_tt[0, 1], cam_from_tt[0, 2], cam_from_tt[0, 3]
     r10, r11, r12, r13 = cam_from_tt[1, 0], cam_from_tt[1, 1], cam_from_tt[1, 2], cam_from_tt[1, 3]
     r20, r21, r22, r23 = cam_from_tt[2, 0], cam_from_tt[2, 1], cam_from_tt[2, 2], cam_from_tt[2, 3]
     h, w = valid.shape
     per_block = resolution * resolution * resolution
-    channels = colours.shape[2]
+    coloured = colour_attr.shape[1] == 4
     count = 0
     # One row of a block (``resolution`` voxels along x) at a time: first the transform and the
     # projection of the whole row, straight-line code that the compiler vectorises, then the
@@ -138,8 +141,13 @@ def integrate_blocks(keys, buffers, b0, b1, resolution, voxel_m, cam_from_tt, ca
                     w_old = weight[v]
                     w_new = w_old + c
                     tsdf[v] = (tsdf[v] * w_old + d * c) / w_new
-                    for ch in range(channels):
-                        colour_attr[v, ch] = (colour_attr[v, ch] * w_old + colours[t, u, ch] * c) / w_new
+                    if coloured:
+                        r_, g_, b_ = colours[t, u, 0], colours[t, u, 1], colours[t, u, 2]
+                        known = sdf <= truncation_m and np.isfinite(r_) and np.isfinite(g_) and np.isfinite(b_)
+                        zero = np.float32(0.0)
+                        row = (r_, g_, b_, np.float32(1.0)) if known else (zero, zero, zero, zero)
+                        for ch in range(4):
+                            colour_attr[v, ch] = (colour_attr[v, ch] * w_old + row[ch] * c) / w_new
                     weight[v] = min(w_new, max_weight)
                     count += 1
     return count

@@ -39,6 +39,9 @@ from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.io.frames import decode_frame
+from scanner.io.images import to_grey
+from scanner.io.removed_frames import MARKER as REMOVED_MARKER
+from scanner.io.removed_frames import removed_frames, removed_message
 from scanner.methods.base import FrameSpec, ScanPlan, Station, StationFrames
 
 log = logging.getLogger(__name__)
@@ -129,7 +132,8 @@ class Manifest:
             raise ScannerError(f"session format {d['version']} is newer than this program understands "
                                f"({FORMAT_VERSION}); upgrade scanner")
         stations = tuple(Station(int(s["index"]), float(s["angle_deg"]),
-                                 tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"])
+                                 tuple(FrameSpec(f["name"], f["pattern"], tuple(f["lasers"]), f["exposure_s"],
+                                                 bool(f.get("colour", False)))
                                        for f in s["frames"])) for s in d["stations"])
         ps = d.get("projector_size")
         return cls(d["created"], d["software"], d["rig_file"], d["rig_text"], d["devices"],
@@ -138,6 +142,14 @@ class Manifest:
                    (int(d["camera_size"][0]), int(d["camera_size"][1])), float(d["working_radius_m"]),
                    float(d["working_height_m"]), d.get("turntable_repeatability_deg"),
                    str(d.get("frame_format", "png")))
+
+
+def sessions_inside(folder: Path) -> list[Path]:
+    """The session folders directly inside ``folder`` (a demo folder has one per method), sorted."""
+    try:
+        return sorted(p for p in Path(folder).iterdir() if (p / MANIFEST).is_file())
+    except OSError:
+        return []
 
 
 def file_sha256(path: Path) -> str | None:
@@ -154,6 +166,11 @@ class Session:
         self.path = Path(path)
         manifest = self.path / MANIFEST
         if not manifest.is_file():
+            inside = sessions_inside(self.path)
+            if inside:      # e.g. a demo folder, which holds one session per method
+                raise ScannerError(f"{self.path} is not a scan session but holds {len(inside)}: "
+                                   f"{', '.join(str(p) for p in inside)}; give one of them, e.g. "
+                                   f"'scanner reconstruct {inside[0]}'")
             raise ScannerError(f"{self.path} is not a scan session (no {MANIFEST}); start one with "
                                f"'scanner scan --rig RIG.toml --out {self.path}'")
         try:
@@ -226,9 +243,11 @@ class Session:
             problems.append("its frames are not the ones the plan asks for")
         if verify:
             folder = self.station_dir(index)
+            removed = removed_frames(folder)        # deleted on purpose after reconstruction
+            kept = [f for f in rec.frames if f.file not in removed]
             with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
-                sums = list(pool.map(lambda f: file_sha256(folder / f.file), rec.frames))
-            for f, s in zip(rec.frames, sums):
+                sums = list(pool.map(lambda f: file_sha256(folder / f.file), kept))
+            for f, s in zip(kept, sums):
                 if s != f.sha256:
                     problems.append(f"{f.file} is {'missing' if s is None else 'changed'}")
         return problems
@@ -269,6 +288,9 @@ class Session:
 
         def read(f: FrameRecord) -> np.ndarray:
             path = folder / f.file
+            if not path.exists() and (why := removed_message(path)):
+                raise ScannerError(f"{why}; reconstruct from the range scans ('scanner reconstruct {self.path} "
+                                   f"--from-stage poses'), or scan again keeping them (--keep-frames all)")
             data = path.read_bytes() if path.exists() else b""
             if hashlib.sha256(data).hexdigest() != f.sha256:
                 raise ScannerError(f"frame {path} is missing or does not match its checksum; recapture the "
@@ -278,10 +300,17 @@ class Session:
 
         with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool:
             images = list(pool.map(read, [by_name[n] for n in names]))
+        if len({im.ndim for im in images}) > 1:     # frames kept in colour among grey ones: all grey
+            images = [to_grey(im) for im in images]
         shapes = {im.shape for im in images}
         if len(shapes) != 1:
             raise ScannerError(f"the frames of station {index} differ in size {sorted(shapes)}; recapture it")
         return np.stack(images)
+
+    @property
+    def frames_removed(self) -> bool:
+        """Some station's frames were removed on purpose (``--keep-frames``): the scans stage cannot rerun."""
+        return any((self.station_dir(s.index) / REMOVED_MARKER).exists() for s in self.stations)
 
     def write_run(self, run: str, *, captured: list[int], skipped: list[int]) -> None:
         """Record a capture run: when, with what software, which stations it set out to capture."""

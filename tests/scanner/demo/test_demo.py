@@ -22,7 +22,7 @@ EVENTS: list = []
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3)
+    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, keep_frames="all")
     with subscribed(types.SimpleNamespace(handle=EVENTS.append)):
         report = run_demo(options)
     return out, options, report
@@ -100,7 +100,7 @@ def test_rerun_resumes_without_recapturing(demo_run):
 
 
 def test_resume_with_other_settings_is_refused(demo_run):
-    _out, options, _ = demo_run
+    _, options, _ = demo_run
     from dataclasses import replace
     with pytest.raises(ScannerError, match="other settings"):
         run_demo(replace(options, views=9))
