@@ -45,8 +45,8 @@ def test_quick_demo_keeps_what_resumes_and_reprocesses(quick):
     assert size < 30e6                                        # 15 MB measured
     pose_frames = {p.name[4:] for p in (out / "calibration" / "poses").rglob("*.png")}
     assert pose_frames == {"white.png"}
-    station = {p.name[4:] for p in (out / "scan_gray" / "frames").rglob("*.png")}
-    assert station == {"white.png", "black.png"}
+    station = {p.name[4:] for p in (out / "scan_gray" / "frames").rglob("0*_*")}     # Zstandard TIFF
+    assert station == {"white.tif", "black.tif"}
     assert (out / "scan_gray" / "scans" / "index.json").exists()
 
 
