@@ -282,7 +282,7 @@ class ViewerServer:
 
     def thumbnail(self, path: Path) -> bytes:
         """A camera frame (PNG or JPEG) shrunk to :data:`THUMB_WIDTH` pixels."""
-        if path.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        if path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff"):
             raise Refused(404, "not an image")
 
         def make() -> bytes:

@@ -3,9 +3,9 @@
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
+import tifffile
 
 from calibration.errors import ScannerError
 from scanner.sessions.folder import Session
@@ -48,7 +48,7 @@ def mtimes(folder: Path) -> dict:
 def test_manifest_describes_the_scan(captured):
     tmp, _outcome = captured
     m = json.loads((tmp / "S" / "session.json").read_text())
-    assert m["format"] == "scanner-session" and m["version"] == 1
+    assert m["format"] == "scanner-session" and m["version"] == 2 and m["frame_format"] == "tiff-zstd"
     assert m["method"] == "gray" and m["method_options"] == {"rows": True}
     assert m["plan"]["angles_deg"] == [0.0, 120.0, 240.0] and len(m["stations"]) == 3
     assert m["rig_text"] == (tmp / "rig.toml").read_text() == (tmp / "S" / "rig.toml").read_text()
@@ -68,8 +68,8 @@ def test_station_records_reference_checksummed_lossless_frames(captured):
         seqs = [f.sequence for f in rec.frames]
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))       # consecutive: nothing dropped
         f = rec.frames[0]
-        img = cv2.imread(str(session.station_dir(st.index) / f.file), cv2.IMREAD_UNCHANGED)
-        assert img.dtype == np.uint8 and list(img.shape) == list(f.shape) and f.pattern == "white"
+        img = tifffile.imread(session.station_dir(st.index) / f.file)      # Zstandard TIFF
+        assert f.file.endswith(".tif") and img.dtype == np.uint8 and list(img.shape) == list(f.shape) and f.pattern == "white"
     frames = session.load_frames(1, ["white", "black"])
     assert frames.shape[0] == 2 and frames[0].mean() > frames[1].mean()
 
@@ -125,7 +125,7 @@ def test_sixteen_bit_frames_stay_sixteen_bit(tmp_path):
     rig = write_rig(tmp_path, extra="[sim.options]\nbit_depth = 16\n")
     outcome = start_scan(rig, tmp_path / "S", progress=False)
     rec = outcome.session.read_record(0)
-    img = cv2.imread(str(outcome.session.station_dir(0) / rec.frames[0].file), cv2.IMREAD_UNCHANGED)
+    img = tifffile.imread(outcome.session.station_dir(0) / rec.frames[0].file)
     assert img.dtype == np.uint16 and rec.frames[0].dtype == "uint16" and img.max() > 255
     result = reconstruct_session(outcome.session, progress=False)
     assert sum(s.count for s in result.scans) > 0
@@ -156,3 +156,50 @@ def test_frames_after_a_pattern_change_are_discarded_when_asked(tmp_path):
     seqs = [f.sequence for f in rec.frames]
     assert np.all(np.diff(seqs) == 3)           # two frames thrown away before each stored one
     assert session.validate() == []
+
+
+def _as_png_session(src: Path, dst: Path) -> None:
+    """``src`` as a session made before Zstandard TIFF frames: PNG files, format version 1."""
+    import shutil
+
+    from scanner.io.frames import decode_frame, write_frame
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("scans", "poses.json", "mesh.ply", "*.json.tmp"))
+    manifest = json.loads((dst / "session.json").read_text())
+    manifest["version"] = 1
+    del manifest["frame_format"]
+    (dst / "session.json").write_text(json.dumps(manifest))
+    for record_path in sorted(dst.glob("frames/station_*/station.json")):
+        record = json.loads(record_path.read_text())
+        for f in record["frames"]:
+            old = record_path.parent / f["file"]
+            f["file"] = old.with_suffix(".png").name
+            f["sha256"] = write_frame(record_path.parent / f["file"], decode_frame(old.read_bytes(), old.name))
+            old.unlink()
+        record_path.write_text(json.dumps(record))
+
+
+def test_sessions_with_png_frames_stay_readable_and_resumable(captured, tmp_path):
+    tmp, outcome = captured
+    _as_png_session(tmp / "S", tmp_path / "P")
+    old = Session(tmp_path / "P")
+    assert old.manifest.frame_format == "png" and old.validate() == []
+    names = [f.name for f in outcome.session.stations[1].frames]
+    assert np.array_equal(old.load_frames(1, names), outcome.session.load_frames(1, names))
+    old.record_path(2).unlink()                           # a station to capture again: as PNG, like the rest
+    resume_scan(tmp_path / "P", progress=False)
+    assert {p.suffix for p in (tmp_path / "P" / "frames").rglob("0*_*")} == {".png"}
+    assert old.validate() == [] and old.completed_indices() == [0, 1, 2]
+    assert sum(s.count for s in reconstruct_session(old, progress=False).scans) > 0
+
+
+def test_timing_section_gives_the_capture_time_of_a_station(tmp_path):
+    from scanner.sessions.rig_file import TimingSection, load_rig_file, rig_timing
+
+    default = load_rig_file(write_rig(tmp_path))
+    assert rig_timing(default, {"timing": {"projector_rate_hz": 30.0}}).projector_rate_hz == 30.0   # the rig's own
+    assert TimingSection().station_s(42, 22.5) == pytest.approx(42 / 60 + 2 / 60 + 0.75 + 0.2)
+    fast = load_rig_file(write_rig(tmp_path, extra="[timing]\nprojector_rate_hz = 120\nturntable_settle_s = 0\n"))
+    assert rig_timing(fast, {"timing": {"projector_rate_hz": 30.0}}).station_s(42, 22.5) == \
+        pytest.approx(42 / 120 + 2 / 60 + 0.75)
+    with pytest.raises(ScannerError, match="projector_rate_hz must be positive"):
+        load_rig_file(write_rig(tmp_path, extra="[timing]\nprojector_rate_hz = 0\n"))
