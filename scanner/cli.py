@@ -19,7 +19,7 @@ from calibration.errors import ScannerError
 log = logging.getLogger("scanner")
 
 #: Subcommand modules (in ``scanner.commands``), in the order ``scanner --help`` lists them.
-COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct"]
+COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "batch"]
 
 
 class _Parser(argparse.ArgumentParser):

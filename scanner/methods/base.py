@@ -159,6 +159,10 @@ class ScanMethod(ABC):
     capture_options: ClassVar[tuple[str, ...]] = ()
     #: Whether frames are stored in colour (else colour cameras' frames are stored grey).
     colour: ClassVar[bool] = False
+    #: Whether each range scan comes from one station's frames alone, so that stations can be processed
+    #: apart (e.g. as separate tasks of ``scanner batch``) and give the same scans. False (the safe default):
+    #: the method combines stations (a laser sweep's sectors) and is run over the whole session at once.
+    independent_stations: ClassVar[bool] = False
 
     def __init__(self, options: Any = None) -> None:
         self.options = self.Options() if options is None else options

@@ -123,6 +123,7 @@ class ColourStripeMethod(ScanMethod):
     """De Bruijn colour stripes, one frame a view, decoded by multi-pass dynamic programming."""
 
     name = "colour"
+    independent_stations = True
     Options = ColourOptions
     capture_options = ("stripe_px",)
     colour = True

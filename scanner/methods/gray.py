@@ -76,6 +76,7 @@ class GrayCodeMethod(ScanMethod):
     """Binary-reflected Gray code with inverse patterns (:mod:`scanner.decoding.graycode`)."""
 
     name = "gray"
+    independent_stations = True
     Options = GrayOptions
     capture_options = ("rows",)
 

@@ -104,6 +104,7 @@ class PhaseShiftMethod(ScanMethod):
     """N-step phase shifting with Gray-code or multi-frequency unwrapping."""
 
     name = "phase"
+    independent_stations = True
     Options = PhaseOptions
     capture_options = ("unwrapping", "steps", "period_px", "rows", "coarse_steps", "ratio", "projector_gamma")
 

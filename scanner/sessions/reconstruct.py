@@ -16,11 +16,12 @@ calibration (say, a later, better one) can be used instead of the session's;
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import time
-from collections.abc import Mapping
-from dataclasses import asdict, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from scanner.geometry.range_scan import RangeScan
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.io.ply import write_ply
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.methods.base import StationFrames
 from scanner.registration.multiview import RegistrationOptions
 from scanner.sessions.folder import Session
 from scanner.sessions.start import session_method
@@ -62,18 +64,82 @@ def default_options(session: Session, *, voxel_m: float | None = None, register_
     return options
 
 
-def _build_scans(session: Session, calibration: RigCalibration, work: Path,
-                 method_options: Mapping[str, str] | None, progress: bool, per_view: dict[str, list[float]]):
-    m = session.manifest
-    method = session_method(session, dict(method_options or {}))
-    volume = WorkingVolume(radius_m=m.working_radius_m, height_m=m.working_height_m)
-    scans, labels, first = [], [], None
-    folder = work / "scans"
+class StationsReader:
+    """A session read through some of its stations only (a :class:`~scanner.methods.base.SessionReader`).
+
+    ``indices`` None: every captured station. Records which stations the method listed
+    (``listed``), so what a set of range scans was made from is known.
+    """
+
+    def __init__(self, session: Session, indices: Sequence[int] | None = None) -> None:
+        self.session = session
+        self.indices = None if indices is None else [int(i) for i in indices]
+        self.listed: list[int] = []
+
+    @property
+    def projector_size(self) -> tuple[int, int] | None:
+        return self.session.projector_size
+
+    def captured_stations(self) -> list[StationFrames]:
+        if self.indices is None:
+            stations = self.session.captured_stations()
+        else:
+            stations = []
+            for index in self.indices:
+                rec = self.session.completed_record(index, verify=False)
+                if rec is None:
+                    raise ScannerError(f"station {index} of {self.session.path} is not captured; resume the scan "
+                                       f"with 'scanner scan --resume {self.session.path}'")
+                stations.append(StationFrames(rec.index, rec.angle_deg, tuple(f.name for f in rec.frames)))
+        self.listed = [s.index for s in stations]
+        return stations
+
+    def load_frames(self, index: int, names: Sequence[str]) -> np.ndarray:
+        return self.session.load_frames(index, names)
+
+
+@dataclass(frozen=True)
+class StationScans:
+    """The range scans stage 1 saved for some stations (small: it travels between processes).
+
+    Attributes
+    ----------
+    labels : list of str
+        The scans' names; each is ``scans/<label>.npz`` of the work folder.
+    points : list of int
+        Points per scan.
+    stations : list of int
+        The stations the scans were made from.
+    stage_s_per_view : dict
+        Per-view timings of the method's steps, seconds.
+    """
+
+    labels: list[str]
+    points: list[int]
+    stations: list[int]
+    stage_s_per_view: dict[str, list[float]]
+
+
+def _invalidate_derived(work: Path) -> None:
     # Rebuilding the scans invalidates what was derived from the old ones: an interrupted rebuild must
     # not leave an index (or poses) that a later --from-stage run would take as matching.
-    for stale in (folder / "index.json", work / "poses.json"):
+    for stale in (work / "scans" / "index.json", work / "poses.json"):
         stale.unlink(missing_ok=True)
-    stream = method.range_scans(session, calibration, volume=volume)
+
+
+def _save_scans(session: Session, calibration: RigCalibration, work: Path, method_options: Mapping[str, str] | None,
+                stations: Sequence[int] | None, progress: bool, per_view: dict[str, list[float]]):
+    """Stage 1 for ``stations`` (None: all captured): the method's range scans, each saved as it comes."""
+    m = session.manifest
+    method = session_method(session, dict(method_options or {}))
+    if stations is not None and not method.independent_stations:
+        raise ScannerError(f"method {method.name!r} makes range scans from several stations together; "
+                           f"build its scans for the whole session")
+    volume = WorkingVolume(radius_m=m.working_radius_m, height_m=m.working_height_m)
+    reader = StationsReader(session, stations)
+    scans, labels, first = [], [], None
+    folder = work / "scans"
+    stream = method.range_scans(reader, calibration, volume=volume)
     for ms in tqdm(stream, desc="range scans", unit="scan", disable=not progress, leave=False):
         t = time.perf_counter()
         ms.scan.save(folder / f"{ms.label}.npz")
@@ -85,12 +151,78 @@ def _build_scans(session: Session, calibration: RigCalibration, work: Path,
         first = first if first is not None else ms.products
         scans.append(ms.scan)
         labels.append(ms.label)
-    if sum(s.count for s in scans) == 0:
+    return scans, labels, first, method, reader.listed
+
+
+def _write_index(work: Path, method_name: str, method_options: dict, labels: list[str], points: list[int],
+                 stations: list[int]) -> None:
+    if sum(points) == 0:
         raise ScannerError("no station produced any 3D points inside the working volume: is the object lit "
                            "and inside the working volume, and the calibration right?")
-    write_text_atomic(folder / "index.json", json.dumps(
-        {"method": method.name, "options": method.options_dict(), "scans": labels}, indent=1))
+    write_text_atomic(work / "scans" / "index.json", json.dumps(
+        {"method": method_name, "options": method_options, "scans": labels, "stations": stations}, indent=1))
+
+
+def _build_scans(session: Session, calibration: RigCalibration, work: Path,
+                 method_options: Mapping[str, str] | None, progress: bool, per_view: dict[str, list[float]]):
+    _invalidate_derived(work)
+    scans, labels, first, method, stations = _save_scans(session, calibration, work, method_options, None,
+                                                         progress, per_view)
+    _write_index(work, method.name, method.options_dict(), labels, [s.count for s in scans], stations)
     return scans, first, method
+
+
+def reconstruct_stations(session: Session | str | Path, stations: Sequence[int] | None = None, *,
+                         method_options: Mapping[str, str] | None = None,
+                         calibration: RigCalibration | None = None, work_dir: Path | None = None) -> StationScans:
+    """Stage 1 alone, for some stations: saves their range scans (``scans/<label>.npz``), not the index.
+
+    Scans of all stations, made here station by station (or in separate
+    processes) and finished by :func:`reconstruct_from_scans`, are the scans
+    :func:`reconstruct_session` makes. ``stations`` None: every captured
+    station (any method); else only methods whose scans each come from one
+    station (``independent_stations``).
+    """
+    if not isinstance(session, Session):
+        session = Session(session)
+    work = Path(work_dir) if work_dir is not None else session.path
+    _invalidate_derived(work)
+    per_view: dict[str, list[float]] = {}
+    scans, labels, _, _, listed = _save_scans(session, calibration if calibration is not None
+                                              else session.calibration, work, method_options, stations,
+                                              False, per_view)
+    return StationScans(labels, [s.count for s in scans], listed, per_view)
+
+
+def reconstruct_from_scans(session: Session | str | Path, parts: Sequence[StationScans], *,
+                           options: ReconstructOptions | None = None,
+                           method_options: Mapping[str, str] | None = None, progress: bool = True,
+                           calibration: RigCalibration | None = None, work_dir: Path | None = None
+                           ) -> Reconstruction:
+    """Stages 2 and 3 on the scans :func:`reconstruct_stations` saved (in ``parts``' order).
+
+    Writes ``scans/index.json`` as stage 1 of :func:`reconstruct_session`
+    would, then registers, fuses and records exactly as it does.
+    """
+    if not isinstance(session, Session):
+        session = Session(session)
+    work = Path(work_dir) if work_dir is not None else session.path
+    calibration = calibration if calibration is not None else session.calibration
+    options = options or default_options(session)
+    method = session_method(session, dict(method_options or {}))
+    labels = [label for p in parts for label in p.labels]
+    stations = [i for p in parts for i in p.stations]
+    per_view: dict[str, list[float]] = {}
+    for p in parts:
+        for k, v in p.stage_s_per_view.items():
+            per_view.setdefault(k, []).extend(v)
+    t = time.perf_counter()
+    _write_index(work, method.name, method.options_dict(), labels, [n for p in parts for n in p.points], stations)
+    scans = _load_scans(work)
+    timings = {"scans_load": time.perf_counter() - t}
+    return _finish(session, work, scans, calibration, options=options, method_options=method_options,
+                   method_name=method.name, from_stage="scans", mesh_path=None, progress=progress,
+                   timings=timings, per_view=per_view, first=None)
 
 
 def _load_scans(work: Path) -> list[RangeScan]:
@@ -142,6 +274,16 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
             raise ScannerError("--method-option changes the range scans: rerun from the scans stage")
         scans = _load_scans(work)
     timings["scans"] = time.perf_counter() - t
+    return _finish(session, work, scans, calibration, options=options, method_options=method_options,
+                   method_name=method_name, from_stage=from_stage, mesh_path=mesh_path, progress=progress,
+                   timings=timings, per_view=per_view, first=first)
+
+
+def _finish(session: Session, work: Path, scans: list[RangeScan], calibration: RigCalibration, *,
+            options: ReconstructOptions, method_options: Mapping[str, str] | None, method_name: str,
+            from_stage: str, mesh_path: Path | None, progress: bool, timings: dict[str, float],
+            per_view: dict[str, list[float]], first) -> Reconstruction:
+    """Stages 2 (unless from the mesh stage) and 3, the mesh and ``reconstruction.json`` (written last)."""
     t = time.perf_counter()
     reg = None
     if from_stage == "mesh":
@@ -155,11 +297,18 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     mesh = fuse(scans, options, progress=progress, timings=per_view)
     timings["fusion_meshing"] = time.perf_counter() - t
     out = mesh_path or work / "mesh.ply"
+    # The record describes the mesh beside it: gone while that mesh is being replaced.
+    (work / "reconstruction.json").unlink(missing_ok=True)
     write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
               comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    index = work / "scans" / "index.json"
+    stations = json.loads(index.read_text()).get("stations") if index.exists() else None
+    mesh_bytes = out.read_bytes()
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
+              "mesh_sha256": hashlib.sha256(mesh_bytes).hexdigest(), "mesh_bytes": len(mesh_bytes),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
-              "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
+              "stations": stations, "points_per_scan": [s.count for s in scans],
+              "mesh_stats": mesh.stats.to_dict()}
     record["calibration"] = "session" if calibration is session.calibration else calibration.source
     write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,

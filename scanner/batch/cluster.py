@@ -1,0 +1,102 @@
+"""The Dask cluster a batch runs on: a local one with N worker processes, or an existing scheduler.
+
+Local: :class:`distributed.LocalCluster` with one thread per worker process
+(a reconstruction task keeps a core busy, and Open3D and numpy are safest one
+task to a process), bound to 127.0.0.1. Dask's nanny starts each worker with
+``OMP_NUM_THREADS=1`` (and the same for the BLAS libraries), so N workers use
+N cores. Meshes do not depend on that: one task and the same session give the
+same mesh (within 1e-9 m, see :mod:`scanner.batch.compare`) with one thread or
+several.
+
+An existing scheduler (``tcp://host:8786``): its workers must have this
+package installed (the same version) and see the sessions' paths; start
+them with ``dask worker ADDRESS --nthreads 1 --nworkers N`` on each machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from calibration.errors import ScannerError
+
+log = logging.getLogger(__name__)
+
+#: Seconds to wait for a scheduler to answer, and for its first worker.
+CONNECT_TIMEOUT_S = 20.0
+
+
+@dataclass(frozen=True)
+class ClusterInfo:
+    """What the batch ran on."""
+
+    kind: str                   # "local" or "scheduler"
+    address: str                # the scheduler's address
+    workers: int                # worker processes when the batch started
+    threads: int                # their threads, all told
+    dashboard: str | None       # the Dask dashboard's address
+
+
+def _scanner_version() -> str:
+    """Runs on each worker: proves it can import this package (and says which version it has)."""
+    from scanner import __version__
+    return __version__
+
+
+def describe(client, kind: str) -> ClusterInfo:
+    info = client.scheduler_info()
+    workers = info.get("workers", {})
+    return ClusterInfo(kind, str(info.get("address", client.scheduler.address)), len(workers),
+                       int(sum(w.get("nthreads", 1) for w in workers.values())), client.dashboard_link or None)
+
+
+def check_workers(client, *, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Wait for a worker; refuse workers that cannot import scanner or run another version of it."""
+    from scanner import __version__
+
+    try:
+        client.wait_for_workers(1, timeout=timeout_s)
+    except TimeoutError:
+        raise ScannerError(f"the Dask scheduler at {client.scheduler.address} has no workers after "
+                           f"{timeout_s:.0f} s; start some with 'dask worker {client.scheduler.address} "
+                           f"--nthreads 1'") from None
+    try:
+        versions = client.run(_scanner_version)
+    except Exception as e:  # noqa: BLE001  (whatever the worker's import raised, pickled back)
+        raise ScannerError(f"a Dask worker cannot run scanner's tasks ({type(e).__name__}: {e}); install "
+                           f"scanner {__version__} in the workers' Python environment") from None
+    other = {w: v for w, v in versions.items() if v != __version__}
+    if other:
+        raise ScannerError(f"Dask workers run another scanner version ({', '.join(sorted(set(other.values())))}, "
+                           f"this is {__version__}): install the same version on every worker")
+
+
+@contextlib.contextmanager
+def dask_client(*, scheduler: str | None = None, workers: int | None = None,
+                dashboard_address: str = "127.0.0.1:8787") -> Iterator[tuple[object, ClusterInfo]]:
+    """A :class:`distributed.Client` on the scheduler at ``scheduler``, or on a new local cluster of
+    ``workers`` processes (default: one per core), and what it is."""
+    from distributed import Client, LocalCluster
+
+    # Dask logs every connection at INFO; below the CLI's -vv only its warnings matter here.
+    if not log.isEnabledFor(logging.DEBUG):
+        logging.getLogger("distributed").setLevel(logging.WARNING)
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except (OSError, TimeoutError) as e:
+            raise ScannerError(f"no Dask scheduler answers at {scheduler} ({e}); start one with "
+                               f"'dask scheduler' and give its address (tcp://HOST:8786)") from None
+        with client:
+            check_workers(client)
+            yield client, describe(client, "scheduler")
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=dashboard_address, silence_logs=logging.ERROR) as cluster, \
+            Client(cluster, set_as_default=False) as client:
+        check_workers(client)
+        yield client, describe(client, "local")
