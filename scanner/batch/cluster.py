@@ -16,10 +16,17 @@ them with ``dask worker ADDRESS --nthreads 1 --nworkers N`` on each machine.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 from calibration.errors import ScannerError
 
@@ -100,3 +107,77 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None,
             Client(cluster, set_as_default=False) as client:
         check_workers(client)
         yield client, describe(client, "local")
+
+
+@dataclass
+class DaskProcesses:
+    """A scheduler and workers running as separate processes (see :func:`dask_processes`)."""
+
+    address: str
+    dashboard: str | None
+    scheduler: subprocess.Popen
+    workers: list[subprocess.Popen]
+    log_dir: Path
+
+
+#: What Dask's nanny sets in the workers it starts: one thread per worker process for OpenMP and BLAS.
+ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def dask_processes(workers: int, *, nanny: bool = True, dashboard: bool = False, timeout_s: float = 120.0,
+                   log_dir: Path | None = None) -> Iterator[DaskProcesses]:
+    """Start ``dask scheduler`` and ``workers`` times ``dask worker --nthreads 1`` on 127.0.0.1 as
+    separate processes (what a cluster runs, on this machine), and stop them afterwards.
+
+    For benchmarks and tests of the ``--scheduler`` path; ``nanny=False`` makes each worker a single
+    process, so that killing it loses the worker for good. Their output goes to ``log_dir``
+    (default: a temporary folder, removed afterwards).
+    """
+    from distributed import Client
+
+    dask = [sys.executable, "-m", "dask"]
+    keep = log_dir is not None
+    log_dir = Path(log_dir) if keep else Path(tempfile.mkdtemp(prefix="scanner-dask-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    scheduler_file = log_dir / "scheduler.json"
+    env = {**os.environ, **ONE_THREAD_ENV}
+    started: list[subprocess.Popen] = []
+
+    def start(name: str, argv: list[str]) -> subprocess.Popen:
+        with open(log_dir / f"{name}.log", "wb") as out:
+            proc = subprocess.Popen(dask + argv, stdout=out, stderr=subprocess.STDOUT, env=env,
+                                    stdin=subprocess.DEVNULL)
+        started.append(proc)
+        return proc
+
+    try:
+        scheduler = start("scheduler", ["scheduler", "--host", "127.0.0.1", "--port", "0",
+                                        "--scheduler-file", str(scheduler_file)]
+                          + (["--dashboard-address", "127.0.0.1:0"] if dashboard else ["--no-dashboard"]))
+        deadline = time.monotonic() + timeout_s
+        while not scheduler_file.exists():
+            if scheduler.poll() is not None or time.monotonic() > deadline:
+                raise ScannerError(f"dask scheduler did not start (see {log_dir / 'scheduler.log'})")
+            time.sleep(0.1)
+        time.sleep(0.1)             # the file is written in one go, but give it that moment
+        address = json.loads(scheduler_file.read_text())["address"]
+        procs = [start(f"worker{i}", ["worker", address, "--nthreads", "1", "--no-dashboard", "--name", f"w{i}",
+                                      "--local-directory", str(log_dir / f"worker{i}"),
+                                      "--nanny" if nanny else "--no-nanny"]) for i in range(workers)]
+        with Client(address, set_as_default=False, timeout=timeout_s) as client:
+            client.wait_for_workers(workers, timeout=timeout_s)
+            link = client.dashboard_link if dashboard else None
+        yield DaskProcesses(address, link, scheduler, procs, log_dir)
+    finally:
+        for proc in reversed(started):          # workers first, then the scheduler
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in reversed(started):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if not keep:
+            shutil.rmtree(log_dir, ignore_errors=True)

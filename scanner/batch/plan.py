@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import logging
-import posixpath
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
@@ -136,18 +135,15 @@ def _expand(arg: str) -> list[Location]:
 
 
 def names(sessions: Sequence[Location]) -> list[str]:
-    """Short unique names: each session's path below the sessions' common folder."""
-    paths = [s.path.rstrip("/") for s in sessions]
-    if len(paths) == 1:
-        return [posixpath.basename(paths[0]) or paths[0]]
-    common = posixpath.commonpath(paths) if all(p.startswith("/") for p in paths) or \
-        not any(p.startswith("/") for p in paths) else ""
-    out = [posixpath.relpath(p, common) if common else p.lstrip("/") for p in paths]
-    if len(set(out)) != len(out):
-        dup = sorted({n for n in out if out.count(n) > 1})
-        raise ScannerError(f"sessions in different places have the same name ({', '.join(dup)}); give them "
-                           f"separately, or without --out-root")
-    return out
+    """Short unique names: the last folder of each session's path, or the last two, three... until they
+    differ (``demo1/scan_gray``, ``demo2/scan_gray``)."""
+    parts = [[p for p in s.path.split("/") if p] or [s.url] for s in sessions]
+    for k in range(1, max(len(p) for p in parts) + 1):
+        out = ["/".join(p[-k:]) for p in parts]
+        if len(set(out)) == len(out):
+            return out
+    raise ScannerError(f"two sessions have the same path in different places ({', '.join(map(str, sessions))}); "
+                       f"give them separately, or without --out-root")
 
 
 def plan_sessions(sessions: Sequence[Location], settings: ReconstructionSettings, *,

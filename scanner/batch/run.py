@@ -143,12 +143,13 @@ def _row(p: Planned, futures: _SessionFutures | None) -> SessionRow:
     if futures is None:
         return row
     timings: list[tuple[str, tasks.TaskTiming]] = []
-    for group, f in zip(futures.groups, futures.scans):
-        if f.status != "finished":
-            what = "scans" if group is None else f"scans of station {group[0]}"
-            row.status, row.reason = FAILED, _reason(f, what)
-            return row
-        timings.append(("scans", f.result().timing))
+    unfinished = [(g, f) for g, f in zip(futures.groups, futures.scans) if f.status != "finished"]
+    if unfinished:
+        # The task that failed, not one cancelled because of it.
+        group, f = next(((g, f) for g, f in unfinished if f.status == "error"), unfinished[0])
+        row.status, row.reason = FAILED, _reason(f, "scans" if group is None else f"scans of station {group[0]}")
+        return row
+    timings += [("scans", f.result().timing) for f in futures.scans]
     if futures.fuse is not None:
         if futures.fuse.status != "finished":
             row.status, row.reason = FAILED, _reason(futures.fuse, "registration and fusion")
@@ -195,13 +196,19 @@ def run_graph(client, planned: Sequence[Planned], *, evaluate: bool = True, prog
     t0 = time.perf_counter()
     graph = submit(client, planned, evaluate=evaluate)
     futures = [f for g in graph if g is not None for f in g.all()]
-    failed = 0
+    session_of = {f.key: g for g in graph if g is not None for f in g.all()}
+    failed: set[int] = set()
     with tqdm(total=len(futures), desc="batch", unit="task", disable=not progress or not futures) as bar:
         for f in as_completed(futures, loop=client.loop):
-            failed += f.status != "finished"
             bar.update()
-            if failed:
-                bar.set_postfix(failed=failed)
+            g = session_of[f.key]
+            if f.status == "error" and f is not g.evaluate:
+                # The session has failed: its other tasks would only take time from the rest.
+                rest = [x for x in g.all() if not x.done()]
+                if rest:
+                    client.cancel(rest)
+                failed.add(id(g))
+                bar.set_postfix(failed_sessions=len(failed))
     wall = time.perf_counter() - t0
     rows = [_row(p, g) for p, g in zip(planned, graph)]
     return rows, wall, len(futures)

@@ -1,0 +1,51 @@
+"""One small captured session for the batch tests (copied, damaged or uploaded as each test needs),
+and the mesh a single ``reconstruct_session`` makes of it."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scanner.sessions.reconstruct import reconstruct_session
+from scanner.sessions.start import start_scan
+
+# 320 px wide, 6 views: small enough to be quick, large enough for ICP to align views (6 of 12 edges).
+RIG = """
+[camera]
+backend = "sim"
+[projector]
+backend = "sim"
+[turntable]
+backend = "sim"
+[scan]
+views = 6
+[sim]
+camera_width = 320
+seed = 3
+"""
+
+
+@pytest.fixture(scope="session")
+def captured(tmp_path_factory) -> Path:
+    """A captured gray-code session (frames and ground truth only; never reconstructed in place)."""
+    tmp = tmp_path_factory.mktemp("batch_session")
+    (tmp / "rig.toml").write_text(RIG)
+    start_scan(tmp / "rig.toml", tmp / "vase", progress=False)
+    return tmp / "vase"
+
+
+@pytest.fixture(scope="session")
+def reference_mesh(captured, tmp_path_factory) -> Path:
+    """The mesh of ``reconstruct_session`` alone (what ``scanner reconstruct`` makes)."""
+    work = tmp_path_factory.mktemp("batch_reference")
+    reconstruct_session(captured, progress=False, work_dir=work)
+    return work / "mesh.ply"
+
+
+def copy_session(captured: Path, to: Path) -> Path:
+    """A copy of the session's frames (no reconstruction results)."""
+    shutil.copytree(captured, to, ignore=shutil.ignore_patterns("scans", "mesh.ply", "poses.json",
+                                                                 "reconstruction.json", "evaluation.json"))
+    return to
