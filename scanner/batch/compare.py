@@ -1,14 +1,13 @@
 """Whether two meshes are the same surface: same vertices (to a tolerance) and the same triangles.
 
-Open3D's TSDF volume hands out its blocks in an order that changes from run
-to run (its hash map is filled by several threads), so two runs of the very
-same reconstruction write the same vertices in different orders (measured:
-``scanner reconstruct`` twice on one session, the largest vertex-by-index
-difference 0.09 m, the largest difference after matching 0). So meshes are
-compared as sets: each vertex is matched to its nearest vertex in the other
-mesh (a k-d tree), the matching must be one-to-one both ways, and the
-triangles, renumbered through it, must be the same triangles with the same
-orientation.
+Meshes are compared as sets, whatever order they list their vertices in
+(before :func:`scanner.fusion.meshing.canonical_order`, Open3D's TSDF gave
+the same vertices in another order on every run: the largest vertex-by-index
+difference between two runs of ``scanner reconstruct`` on one session was
+0.09 m, the largest after matching 0). Each vertex is matched to its nearest
+vertex in the other mesh (a k-d tree), the matching must be one-to-one both
+ways, and the triangles, renumbered through it, must be the same triangles
+with the same orientation.
 """
 
 from __future__ import annotations
@@ -18,6 +17,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from scanner.fusion.meshing import canonical_triangles
 
 
 @dataclass(frozen=True)
@@ -51,15 +52,6 @@ class MeshDifference:
         return asdict(self)
 
 
-def _canonical(triangles: np.ndarray) -> np.ndarray:
-    """Each triangle rotated to start at its smallest index (orientation kept), rows sorted."""
-    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    shift = np.argmin(t, axis=1)
-    rows = np.arange(len(t))[:, None]
-    t = t[rows, (shift[:, None] + np.arange(3)[None]) % 3]
-    return t[np.lexsort(t.T[::-1])]
-
-
 def mesh_difference(vertices_a: np.ndarray, triangles_a: np.ndarray, vertices_b: np.ndarray,
                     triangles_b: np.ndarray) -> MeshDifference:
     """Compare mesh A with mesh B (same frame and units)."""
@@ -71,7 +63,7 @@ def mesh_difference(vertices_a: np.ndarray, triangles_a: np.ndarray, vertices_b:
     d_ab, a_to_b = cKDTree(vb).query(va)
     _, b_to_a = cKDTree(va).query(vb)
     one_to_one = bool(np.array_equal(b_to_a[a_to_b], np.arange(len(va))))
-    same = one_to_one and len(ta) == len(tb) and bool(np.array_equal(_canonical(a_to_b[ta]), _canonical(tb)))
+    same = one_to_one and len(ta) == len(tb) and bool(np.array_equal(canonical_triangles(a_to_b[ta]), canonical_triangles(tb)))
     return MeshDifference(*counts, float(d_ab.max()), one_to_one, same)
 
 

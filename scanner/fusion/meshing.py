@@ -371,3 +371,28 @@ def clean_mesh(vertices: np.ndarray, triangles: np.ndarray, *, min_area_fraction
     filled = len(t) - n_before
     t = orient_outward(v, t)
     return CleanMesh(v, t, vertex_normals(v, t), mesh_stats(v, t), removed, filled)
+
+
+def canonical_triangles(triangles: np.ndarray) -> np.ndarray:
+    """Each triangle rotated to start at its smallest vertex index (orientation kept), rows sorted."""
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    shift = np.argmin(t, axis=1)
+    t = t[np.arange(len(t))[:, None], (shift[:, None] + np.arange(3)[None]) % 3]
+    return t[np.lexsort(t.T[::-1])]
+
+
+def canonical_order(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same mesh with its vertices sorted by (x, y, z) and its triangles canonical
+    (:func:`canonical_triangles`).
+
+    Open3D's TSDF volume hands out its blocks in an order that changes from run to run (its hash
+    map is filled by several threads), so the marching-cubes mesh comes in a different vertex
+    order each time; what is derived from the order (where a boundary loop starts, and so how a
+    cap is triangulated) then differs too (measured: 18 of 12,686 triangles of the platform cap
+    on one session). In this order the same surface always gives the same mesh.
+    """
+    v, t = _as_arrays(vertices, triangles)
+    order = np.lexsort(v.T[::-1])
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return v[order], canonical_triangles(rank[t])

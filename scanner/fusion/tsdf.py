@@ -34,6 +34,7 @@ from scipy import ndimage
 
 from calibration import frames
 from calibration.errors import ScannerError
+from scanner.fusion import meshing
 from scanner.geometry.range_scan import RangeScan
 
 _BLOCK_RESOLUTION = 8  # voxels per block edge (Open3D's usual value)
@@ -215,4 +216,4 @@ class TsdfVolume:
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         vertices = mesh.vertex.positions.numpy().astype(np.float64)
         triangles = mesh.triangle.indices.numpy().astype(np.int64)
-        return vertices, triangles
+        return meshing.canonical_order(vertices, triangles)     # the same surface, the same mesh, every run

@@ -78,3 +78,19 @@ def test_a_rim_pinched_at_a_vertex_splits_into_simple_loops():
     loops = boundary_loops(bow_tie)
     assert sorted(len(loop) for loop in loops) == [3, 3]
     assert all(len(set(loop.tolist())) == len(loop) for loop in loops)
+
+
+def test_the_canonical_order_does_not_depend_on_the_order_the_mesh_came_in():
+    from scanner.fusion.meshing import canonical_order, signed_volume
+
+    vertices, triangles = _sphere()
+    rng = np.random.default_rng(1)
+    perm = rng.permutation(len(vertices))
+    shuffled_v = vertices[perm]
+    inverse = np.argsort(perm)
+    shuffled_t = np.roll(inverse[triangles], 1, axis=1)[rng.permutation(len(triangles))]   # rotated, reordered
+    v1, t1 = canonical_order(vertices, triangles)
+    v2, t2 = canonical_order(shuffled_v, shuffled_t)
+    np.testing.assert_array_equal(v1, v2)
+    np.testing.assert_array_equal(t1, t2)
+    assert mesh_stats(v2, t2).watertight and signed_volume(v1, t1) == pytest.approx(signed_volume(vertices, triangles))
