@@ -114,6 +114,37 @@ def per_stage(summary) -> dict:
             "cpu_s_per_session_total": statistics.median(r.cpu_s for r in rows)}
 
 
+def ideal_makespan(rows, workers: int) -> float:
+    """The graph's makespan on ``workers`` dedicated cores if every task took its measured CPU time and
+    nothing else did (no overhead): list scheduling with the batch's priorities
+    (:func:`scanner.batch.run.priorities`). A limit from the graph's shape, not a measurement."""
+    import heapq
+    import itertools
+
+    from scanner.batch.run import priorities
+
+    n, seq = len(rows), itertools.count()
+    ready = [(-priorities(k, n)[0], next(seq), k, "scan", cpu) for k, r in enumerate(rows)
+             for cpu in r.task_cpu_s["scans"]]
+    heapq.heapify(ready)
+    left = {k: len(r.task_cpu_s["scans"]) for k, r in enumerate(rows)}
+    running: list = []
+    idle, now = workers, 0.0
+    while ready or running:
+        while idle and ready:
+            _, _, k, kind, cpu = heapq.heappop(ready)
+            heapq.heappush(running, (now + cpu, next(seq), k, kind))
+            idle -= 1
+        now, _, k, kind = heapq.heappop(running)
+        idle += 1
+        if kind == "scan":
+            left[k] -= 1
+            if left[k] == 0:
+                heapq.heappush(ready, (-priorities(k, n)[1], next(seq), k, "fuse",
+                                       rows[k].task_cpu_s["register_fuse"][0]))
+    return now
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sessions", type=int, default=8)
@@ -160,6 +191,8 @@ def main() -> int:
             checks[workers] = identical(out, sessions, refs)
             if workers == 1 and run == 0:
                 stages = per_stage(summary)
+                result["ideal_speedup_2_over_1_from_task_cpu"] = ideal_makespan(summary.rows, 1) / \
+                    ideal_makespan(summary.rows, 2)
             log(f"run {run + 1}/{args.runs}, {workers} worker(s): {summary.wall_s:.1f} s (load {load:.1f}); "
                 f"identical: {checks[workers]['all_identical']}")
     median = {w: statistics.median(v) for w, v in walls.items()}

@@ -7,9 +7,11 @@ Per session, a graph of the tasks of :mod:`scanner.batch.tasks`::
     ...              ─┘
 
 (methods that combine stations, the laser's sectors, have one scan task for
-the whole session). Sessions are submitted in order, a session's later tasks
-with a higher priority than the next session's scans, so meshes come out one
-after another while every worker stays busy. A task that raises fails its
+the whole session). Sessions are submitted in order, with priorities
+(:func:`priorities`) that run a session's fusion after the next session's
+scans have started: meshes come out one after another while every worker
+stays busy, and the batch does not end with one fusion running alone while
+the other workers wait. A task that raises fails its
 session, with the reason in the summary; the other sessions go on. A worker
 lost mid-task (killed, out of memory, its machine gone) is the scheduler's
 business: it runs the task again elsewhere, up to
@@ -92,6 +94,12 @@ def _needs_evaluation(p: Planned, evaluate: bool) -> bool:
     return evaluate and p.job is not None and p.job.has_truth and (not p.finished or p.evaluation is None)
 
 
+def priorities(k: int, n: int) -> tuple[int, int]:
+    """Dask priorities (higher first) of session ``k`` of ``n``: its scans', and its fusion's (and
+    evaluation's), which come after the next session's scans and before the one after it."""
+    return 2 * (n - k), 2 * (n - k) - 3
+
+
 def submit(client, planned: Sequence[Planned], *, evaluate: bool = True) -> list[_SessionFutures | None]:
     """The graph of every session that has work, submitted; None for sessions with nothing to run."""
     token = uuid.uuid4().hex[:8]
@@ -102,18 +110,18 @@ def submit(client, planned: Sequence[Planned], *, evaluate: bool = True) -> list
             out.append(None)
             continue
         job, futures = p.job, _SessionFutures()
-        priority = 2 * (n - k)          # earlier sessions first; a session's fuse before the next one's scans
+        scan_priority, fuse_priority = priorities(k, n)
         if not p.finished:
             for j, group in enumerate(job.station_groups()):
                 futures.groups.append(group)
                 futures.scans.append(client.submit(tasks.scan_stations, job, group, key=f"scan-{token}-{k}-{j}",
-                                                   priority=priority, pure=False))
+                                                   priority=scan_priority, pure=False))
             futures.fuse = client.submit(tasks.register_and_fuse, job, futures.scans, key=f"fuse-{token}-{k}",
-                                         priority=priority + 1, pure=False)
+                                         priority=fuse_priority, pure=False)
         if _needs_evaluation(p, evaluate):
             mesh = futures.fuse if futures.fuse is not None else p.record["mesh_sha256"]
             futures.evaluate = client.submit(tasks.evaluate, job, mesh, key=f"evaluate-{token}-{k}",
-                                             priority=priority + 1, pure=False)
+                                             priority=fuse_priority, pure=False)
         out.append(futures if futures.all() else None)
     return out
 
@@ -169,6 +177,7 @@ def _row(p: Planned, futures: _SessionFutures | None) -> SessionRow:
             row.reason = _reason(futures.evaluate, "evaluation")
     for kind, t in timings:
         row.stage_cpu_s[kind] = row.stage_cpu_s.get(kind, 0.0) + t.cpu_s
+        row.task_cpu_s.setdefault(kind, []).append(t.cpu_s)
     row.cpu_s = float(sum(t.cpu_s for _, t in timings))
     if timings:
         start = min(t.started for _, t in timings)

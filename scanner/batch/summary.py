@@ -33,6 +33,8 @@ class SessionRow:
         From its first task's start to its last task's end.
     stage_cpu_s : dict
         CPU seconds by kind of task (``scans``, ``register_fuse``, ``evaluate``).
+    task_cpu_s : dict
+        The same, task by task (a list per kind, in the graph's order).
     stage_s : dict
         The stages' own timings (``registration``, ``fusion_meshing``, and the per-view steps' totals).
     reason : str or None
@@ -53,6 +55,7 @@ class SessionRow:
     cpu_s: float = 0.0
     wall_s: float = 0.0
     stage_cpu_s: dict = field(default_factory=dict)
+    task_cpu_s: dict = field(default_factory=dict)
     stage_s: dict = field(default_factory=dict)
     reason: str | None = None
 
