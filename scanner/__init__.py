@@ -11,6 +11,7 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``methods``                        scan methods as plug-ins: what to capture, how to process it
 ``sessions`` / ``rig_calibration`` scan sessions on disk / calibrating a whole rig
 ``demo``                           the simulated rig end to end, with a report against the truth
+``batch``                          many sessions as one Dask task graph (a task per view, per session)
 ``commands``, ``cli``              the ``scanner`` command line
 =================================  ==============================================================
 
