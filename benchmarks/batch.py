@@ -30,20 +30,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import log, rounded
 
-RIG = """
-[camera]
-backend = "sim"
-[projector]
-backend = "sim"
-[turntable]
-backend = "sim"
-[scan]
-views = {views}
-[sim]
-camera_width = {width}
-seed = {seed}
-"""
-
 
 def _bytes(folder: Path) -> int:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
@@ -54,12 +40,13 @@ def _load() -> float:
 
 
 def capture(root: Path, n: int, views: int, width: int) -> list[Path]:
+    from scanner.demo.run import DemoOptions, rig_text
     from scanner.sessions.start import start_scan
 
     sessions = []
     for seed in range(n):
         rig = root / f"rig_{seed}.toml"
-        rig.write_text(RIG.format(views=views, width=width, seed=seed))
+        rig.write_text(rig_text(DemoOptions(out_dir=root, views=views, camera_width=width, seed=seed), "gray", None))
         out = root / "sessions" / f"vase_{seed}"
         if not (out / "session.json").exists():
             start_scan(rig, out, progress=False)

@@ -8,23 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from scanner.demo.run import DemoOptions, rig_text
 from scanner.sessions.reconstruct import reconstruct_session
 from scanner.sessions.start import start_scan
 
 # 320 px wide, 6 views: small enough to be quick, large enough for ICP to align views (6 of 12 edges).
-RIG = """
-[camera]
-backend = "sim"
-[projector]
-backend = "sim"
-[turntable]
-backend = "sim"
-[scan]
-views = 6
-[sim]
-camera_width = 320
-seed = 3
-"""
+RIG = rig_text(DemoOptions(out_dir=Path("."), views=6, camera_width=320, seed=3), "gray", None)
 
 
 @pytest.fixture(scope="session")
