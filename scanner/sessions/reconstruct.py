@@ -12,6 +12,13 @@ record of the run (options, timings, counts) goes to ``reconstruction.json``.
 The stage functions are those of :mod:`scanner.merge.register_and_fuse`. Another
 calibration (say, a later, better one) can be used instead of the session's;
 ``work_dir`` then keeps its stages apart from the session's own.
+
+Stage 1 can also run a station at a time, in other processes or on other
+machines (:func:`reconstruct_stations`), and be finished by
+:func:`reconstruct_from_scans`: the same code as :func:`reconstruct_session`,
+so the same scans and the same mesh (``scanner batch`` does this).
+``reconstruction.json`` also records the stations used and the mesh's SHA-256,
+so that a finished reconstruction can be recognised (the batch's resume rule).
 """
 
 from __future__ import annotations
