@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from scanner.fusion.meshing import canonical_triangles
+from scanner.fusion.meshing import canonical_order
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,9 @@ def mesh_difference(vertices_a: np.ndarray, triangles_a: np.ndarray, vertices_b:
     d_ab, a_to_b = cKDTree(vb).query(va)
     _, b_to_a = cKDTree(va).query(vb)
     one_to_one = bool(np.array_equal(b_to_a[a_to_b], np.arange(len(va))))
-    same = one_to_one and len(ta) == len(tb) and bool(np.array_equal(canonical_triangles(a_to_b[ta]), canonical_triangles(tb)))
+    # Both triangle lists over B's vertices, in one canonical numbering: equal if they are the same triangles.
+    same = one_to_one and len(ta) == len(tb) and bool(np.array_equal(canonical_order(vb, a_to_b[ta])[1],
+                                                                     canonical_order(vb, tb)[1]))
     return MeshDifference(*counts, float(d_ab.max()), one_to_one, same)
 
 

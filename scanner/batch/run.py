@@ -27,14 +27,13 @@ import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from tqdm import tqdm
-
 from calibration.errors import ScannerError
 from scanner.batch import tasks
 from scanner.batch.cluster import ClusterInfo, check_workers, dask_client, describe
 from scanner.batch.plan import Planned, ReconstructionSettings, find_sessions, plan_sessions
 from scanner.batch.storage import Location
 from scanner.batch.summary import DONE, FAILED, SKIPPED, BatchSummary, SessionRow
+from scanner.progress.events import task
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +59,7 @@ class BatchOptions:
     evaluate : bool
         Median error against the ground truth where a session has one.
     progress : bool
-        One progress bar over all tasks.
+        Report progress (one task over all the graph's tasks, :mod:`scanner.progress.events`).
     summary : str or None
         Where to write the summary JSON (a path or URL); None: nowhere.
     dashboard_address : str
@@ -207,9 +206,11 @@ def run_graph(client, planned: Sequence[Planned], *, evaluate: bool = True, prog
     futures = [f for g in graph if g is not None for f in g.all()]
     session_of = {f.key: g for g in graph if g is not None for f in g.all()}
     failed: set[int] = set()
-    with tqdm(total=len(futures), desc="batch", unit="task", disable=not progress or not futures) as bar:
+    sessions = sum(g is not None for g in graph)
+    with task("batch", f"batch ({sessions} session(s))", total=len(futures), unit="task",
+              enabled=progress and bool(futures)) as bar:
         for f in as_completed(futures, loop=client.loop):
-            bar.update()
+            bar.advance()
             g = session_of[f.key]
             if f.status == "error" and f is not g.evaluate:
                 # The session has failed: its other tasks would only take time from the rest.
@@ -217,7 +218,7 @@ def run_graph(client, planned: Sequence[Planned], *, evaluate: bool = True, prog
                 if rest:
                     client.cancel(rest)
                 failed.add(id(g))
-                bar.set_postfix(failed_sessions=len(failed))
+                bar.update(failed_sessions=len(failed))
     wall = time.perf_counter() - t0
     rows = [_row(p, g) for p, g in zip(planned, graph)]
     return rows, wall, len(futures)

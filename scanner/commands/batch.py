@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from scanner.batch.plan import ReconstructionSettings
     from scanner.batch.run import BatchOptions, run_batch
     from scanner.batch.storage import Location
+    from scanner.progress.terminal import shown
 
     settings = ReconstructionSettings(method_options=name_values(args.method_option, option="--method-option"),
                                       voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
@@ -58,11 +59,12 @@ def run(args: argparse.Namespace) -> int:
             f"the scheduler at {info.address} ({info.workers} worker(s), {info.threads} thread(s))"
         print(f"batch on {where}; dashboard: {info.dashboard or 'none (install bokeh for it)'}", flush=True)
 
-    summary = run_batch(BatchOptions(sessions=tuple(args.sessions), settings=settings, out_root=args.out_root,
-                                     scheduler=args.scheduler, workers=args.workers, force=args.force,
-                                     evaluate=not args.no_evaluate, progress=not args.no_progress,
-                                     summary=summary_path, dashboard_address=args.dashboard_address),
-                        announce=announce)
+    with shown(not args.no_progress):
+        summary = run_batch(BatchOptions(sessions=tuple(args.sessions), settings=settings, out_root=args.out_root,
+                                         scheduler=args.scheduler, workers=args.workers, force=args.force,
+                                         evaluate=not args.no_evaluate, progress=not args.no_progress,
+                                         summary=summary_path, dashboard_address=args.dashboard_address),
+                            announce=announce)
     print(summary.table())
     print(f"summary: {summary_path}")
     return 1 if summary.failed else 0

@@ -141,6 +141,28 @@ def compact(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np
     return v[used], inverse.reshape(-1, 3).astype(np.int64)
 
 
+def canonical_order(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same mesh with vertices sorted by (x, y, z) and triangles sorted, winding kept.
+
+    Open3D's parallel voxel hash map extracts the same surface in a different vertex order
+    from run to run; everything order-dependent downstream (hole filling, the evaluation's
+    seeded area sampling, the bytes of ``mesh.ply``) then varies in its last digits. In
+    canonical order a reconstruction is reproducible byte for byte. Each triangle is rotated
+    (not permuted) to start at its smallest index, so its orientation is unchanged.
+    """
+    v, t = _as_arrays(vertices, triangles)
+    if len(v) == 0:
+        return v, t
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    t = rank[t]
+    shift = np.argmin(t, axis=1)
+    t = np.take_along_axis(t, (shift[:, None] + np.arange(3)[None, :]) % 3, axis=1)
+    t = t[np.lexsort((t[:, 2], t[:, 1], t[:, 0]))] if len(t) else t
+    return v[order], t
+
+
 def triangle_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """(T,) area of each triangle, square metres."""
     v, t = _as_arrays(vertices, triangles)
@@ -371,28 +393,3 @@ def clean_mesh(vertices: np.ndarray, triangles: np.ndarray, *, min_area_fraction
     filled = len(t) - n_before
     t = orient_outward(v, t)
     return CleanMesh(v, t, vertex_normals(v, t), mesh_stats(v, t), removed, filled)
-
-
-def canonical_triangles(triangles: np.ndarray) -> np.ndarray:
-    """Each triangle rotated to start at its smallest vertex index (orientation kept), rows sorted."""
-    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    shift = np.argmin(t, axis=1)
-    t = t[np.arange(len(t))[:, None], (shift[:, None] + np.arange(3)[None]) % 3]
-    return t[np.lexsort(t.T[::-1])]
-
-
-def canonical_order(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The same mesh with its vertices sorted by (x, y, z) and its triangles canonical
-    (:func:`canonical_triangles`).
-
-    Open3D's TSDF volume hands out its blocks in an order that changes from run to run (its hash
-    map is filled by several threads), so the marching-cubes mesh comes in a different vertex
-    order each time; what is derived from the order (where a boundary loop starts, and so how a
-    cap is triangulated) then differs too (measured: 18 of 12,686 triangles of the platform cap
-    on one session). In this order the same surface always gives the same mesh.
-    """
-    v, t = _as_arrays(vertices, triangles)
-    order = np.lexsort(v.T[::-1])
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return v[order], canonical_triangles(rank[t])
