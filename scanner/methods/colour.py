@@ -123,8 +123,8 @@ class ColourStripeMethod(ScanMethod):
     """De Bruijn colour stripes, one frame a view, decoded by multi-pass dynamic programming."""
 
     name = "colour"
+    independent_stations = True
     Options = ColourOptions
-    streams = True
     capture_options = ("stripe_px",)
     colour = True
 

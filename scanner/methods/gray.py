@@ -89,8 +89,8 @@ class GrayCodeMethod(ScanMethod):
     """Binary-reflected Gray code with inverse patterns (:mod:`scanner.decoding.graycode`)."""
 
     name = "gray"
+    independent_stations = True
     Options = GrayOptions
-    streams = True
     capture_options = ("rows",)
 
     def needs(self) -> DeviceNeeds:

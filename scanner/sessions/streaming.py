@@ -22,7 +22,7 @@ streaming; stations captured by an earlier run are processed at the start of
 the next one.
 
 Methods whose range scans span several stations (the laser's sectors) are not
-streamed (``ScanMethod.streams``); they reconstruct after the capture.
+streamed (``ScanMethod.independent_stations``); they reconstruct after the capture.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ class StreamingReconstruction:
     @property
     def enabled(self) -> bool:
         """Whether the session's method makes one range scan per station (else nothing is streamed)."""
-        return bool(getattr(self.method, "streams", False))
+        return bool(self.method.independent_stations)
 
     def submit(self, record: StationRecord) -> None:
         """Process station ``record.index`` (its record is written and its frames verified) in the worker."""
