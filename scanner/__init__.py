@@ -15,6 +15,7 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``demo`` / ``importers``           the simulated rig end to end, with a report against the truth /
                                    other scanners' captures as sessions
 ``web``                            the local viewer (``scanner view``, ``--view``), three.js shipped inside
+``batch``                          many sessions as one Dask task graph (a task per view, per session)
 ``commands``, ``cli``              the ``scanner`` command line
 =================================  ==============================================================
 

@@ -49,6 +49,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="change an option of the scan method, e.g. unwrapping=temporal (repeatable)")
     demo.add_argument("--no-registration", action="store_true",
                       help="trust the turntable's reported angles (skip ICP refinement)")
+    demo.add_argument("--no-stream", action="store_true",
+                      help="reconstruct each scan after its whole capture instead of station by station during it")
     demo.add_argument("--quick", action="store_true",
                       help="a first look in under a minute: a 320-pixel camera, 8 stops (48 for the laser), a "
                            "shorter calibration session, no second reconstruction with the true calibration; "
@@ -92,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
                           rig_options=name_values(args.rig_option, option="--rig-option"),
                           method_options=name_values(args.method_option, option="--method-option"),
                           register=False if args.no_registration else None, true_calibration=args.true_calibration,
-                          quick=args.quick, keep_frames=args.keep_frames, passes=args.passes)
+                           quick=args.quick, keep_frames=args.keep_frames, passes=args.passes,
+                           stream=not args.no_stream)
     with live_view(args, args.out), shown(not args.no_progress):
         report = run_demo(options)
         _print_summary(args, report)

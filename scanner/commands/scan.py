@@ -1,4 +1,8 @@
-"""``scanner scan``: capture a session from a rig file (every frame to disk first), then reconstruct it.
+"""``scanner scan``: capture a session from a rig file (every frame to disk first), and reconstruct it.
+
+Each station is reconstructed in a worker while the next one is captured
+(:mod:`scanner.sessions.streaming`), so the mesh follows the last frame within
+seconds; ``--no-stream`` captures everything first and reconstructs afterwards.
 
 An interrupted scan (Ctrl-C, SIGTERM, a device fault) ends with one line
 saying what happened and the exact command that resumes it.
@@ -25,7 +29,7 @@ class Terminated(KeyboardInterrupt):
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("scan", help="capture a scan session from a rig file, then reconstruct it",
-                       description="Capture every frame of a scan to a session folder (lossless PNG, a "
+                       description="Capture every frame of a scan to a session folder (lossless Zstandard TIFF, a "
                                    "manifest, checksums), then reconstruct a mesh. An interrupted session is "
                                    "continued with --resume, without recapturing finished stations.")
     src = p.add_mutually_exclusive_group(required=True)
@@ -39,6 +43,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "the object down in another position; the passes are registered to each other and "
                         "fused, underside included (SESSION/mesh_passes.ply)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
+    p.add_argument("--no-stream", action="store_true",
+                   help="reconstruct after the whole capture instead of station by station during it")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_view_options(p)
     return p
@@ -77,6 +83,12 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
 
     signal.signal(signal.SIGTERM, on_term)
     progress = not args.no_progress or args.view
+    stream = None
+    if not (args.no_reconstruct or args.no_stream):
+        from scanner.sessions.streaming import StreamingReconstruction
+
+        def stream(session):
+            return StreamingReconstruction(session, progress=progress)
     try:
         if args.new_pass:
             from scanner.sessions.folder import Session
@@ -89,9 +101,11 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
             session_path = folder
             outcome = add_pass(args.resume, progress=progress)
         elif args.resume is not None:
-            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)
+            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress,
+                                  stream=stream)
         else:
-            outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress)
+            outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress,
+                                 stream=stream)
     except (CaptureFault, DeviceError) as e:
         if not (session_path / "session.json").exists():
             raise
@@ -116,13 +130,18 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
     from scanner.sessions.reconstruct import reconstruct_session
 
     try:
-        result = reconstruct_session(outcome.session, progress=progress)
+        if outcome.streaming is not None:
+            result = outcome.streaming.finish()
+        else:
+            result = reconstruct_session(outcome.session, progress=progress)
     except KeyboardInterrupt:
         print(f"scanner: interrupted during reconstruction; the capture is complete, reconstruct with: "
               f"scanner reconstruct {shlex.quote(str(session_path))}", file=sys.stderr)
         return 130
+    after = result.timings_s.get("mesh_after_last_frame")
     print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
-          f"watertight: {result.mesh_stats.watertight})")
+          f"watertight: {result.mesh_stats.watertight}"
+          + (f"; written {after:.1f} s after the last frame)" if after is not None else ")"))
     if args.new_pass:
         from scanner.sessions.passes import reconstruct_passes
 
