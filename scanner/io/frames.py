@@ -16,6 +16,10 @@ under 1 ms but takes 1.31 MB, and its checksum then costs more than the
 decompression saved. PNG at level 0 (stored) reads in about 5 ms at 1.31 MB;
 TIFF with LZW or Deflate are as slow as PNG. Zstandard-compressed TIFF
 (compression tag 50000) is read by tifffile and libtiff 4.0.10 or newer.
+
+A session made by ``scanner import`` keeps the other scanner's frames byte for byte, in
+their own format (``.jpg``, ``.bmp``, ...: :data:`IMPORTED_SUFFIXES`): those are read here,
+never written.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ FRAME_FORMATS = {"tiff-zstd": ".tif", "png": ".png"}
 #: What new sessions store.
 DEFAULT_FRAME_FORMAT = "tiff-zstd"
 _ZSTD_LEVEL = 1
+#: Formats of frames copied from another scanner's capture (read with OpenCV, never written).
+IMPORTED_SUFFIXES = (".jpg", ".jpeg", ".bmp")
 
 
 def frame_suffix(frame_format: str) -> str:
@@ -75,8 +81,8 @@ def write_frame(path: Path, image: np.ndarray) -> str:
 def decode_frame(data: bytes, name: str) -> np.ndarray:
     """The image in file contents ``data`` of frame file ``name`` (RGB order for colour frames)."""
     suffix = Path(name).suffix.lower()
-    if suffix == ".png":
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if suffix == ".png" or suffix in IMPORTED_SUFFIXES:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
         if img is not None and img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     elif suffix in (".tif", ".tiff"):

@@ -26,7 +26,9 @@ def test_bad_frames_are_named(tmp_path):
         decode_frame(b"not a tiff", "x.tif")
     with pytest.raises(ScannerError, match="x.png could not be decoded"):
         decode_frame(b"not a png", "x.png")
+    with pytest.raises(ScannerError, match="x.jpg could not be decoded"):      # an imported frame, emptied
+        decode_frame(b"", "x.jpg")
     with pytest.raises(ScannerError, match="unknown frame file type"):
-        decode_frame(b"", "x.bmp")
+        decode_frame(b"", "x.gif")
     with pytest.raises(ScannerError, match="unknown frame format"):
         frame_suffix("jpeg")
