@@ -42,6 +42,11 @@ def registration_report(session: Session, result, calibration: RigCalibration,
     ``absolute``: against the true turntable frame; ``relative_to_view0``: of
     each view relative to view 0 (free of the gauge choice, since registration
     keeps view 0's initial pose). Only for one range scan per station.
+
+    The refined camera poses are the registration's corrections applied to the initial ones,
+    not the scans' own poses: a stereo scan's points live in the *rectified* left camera's
+    frame (its pose includes the rectifying rotation, 0.19 deg on the simulated rig), which
+    compared with a camera pose would count that rotation as a registration error.
     """
     out: dict = {}
     true_angles = _true_angles(session)
@@ -49,7 +54,12 @@ def registration_report(session: Session, result, calibration: RigCalibration,
         return out
     truth = [turntable_from_camera(true_calibration.camera_from_base, a) for a in true_angles]
     initial = [turntable_from_camera(calibration.camera_from_base, s.angle_deg) for s in result.scans]
-    refined = [s.turntable_from_camera for s in result.scans]
+    reg = result.registration
+    if reg is not None:
+        refined = [c @ p for c, p in zip(reg.corrections, initial)]
+    else:   # poses loaded from an earlier run: the scans' frame is offset from the camera's by view 0's
+        offset = frames.invert(frames.invert(initial[0]) @ result.scans[0].turntable_from_camera)
+        refined = [s.turntable_from_camera @ offset for s in result.scans]
 
     def stats(poses, relative: bool) -> dict:
         errs = []
@@ -61,11 +71,11 @@ def registration_report(session: Session, result, calibration: RigCalibration,
 
     for name, poses in (("initial", initial), ("refined", refined)):
         out[f"{name}_rotation_error_deg"] = {"absolute": stats(poses, False), "relative_to_view0": stats(poses, True)}
-    if result.registration is not None:
-        edges = result.registration.edges
+    if reg is not None:
+        edges = reg.edges
         out["edges"] = len(edges)
         out["edges_accepted"] = int(sum(bool(e.accepted) for e in edges))
-        out["timings_s"] = result.registration.timings_s
+        out["timings_s"] = reg.timings_s
     return out
 
 
