@@ -35,6 +35,9 @@ from scanner.stereo import make_options, match, matcher_names, refine
 from scanner.stereo.sgbm import SGBMOptions
 from scanner.stereo.sgm import SGMOptions
 
+#: The default matcher without the weighted median of the filled pixels (the default before it).
+PLAIN = SGMOptions(wm_radius=0)
+
 
 def log(*a):
     print(*a, file=sys.stderr, flush=True)
@@ -109,11 +112,11 @@ def _timed(fn, runs):
     return out, float(statistics.median(times))
 
 
-def _process(pair, method, runs, folder):
+def _process(pair, method, runs, folder, extra=()):
     """Median wall time of ``scanner stereo`` as a whole process, after one warm-up."""
     cmd = [str(ROOT / ".venv" / "bin" / "scanner"), "stereo", str(pair.left_path), str(pair.right_path),
            "--max-disp", str(pair.max_disp), "--out", str(Path(folder) / f"{pair.name}_{method}.pfm"),
-           "--method", method]
+           "--method", method, *extra]
     subprocess.run(cmd, check=True, capture_output=True)
     times = []
     for _ in range(runs):
@@ -138,18 +141,27 @@ def benchmark(pair_names, runs, skip):
             if r.filled.any():
                 rows[method]["matched_before_filling"] = float(np.mean(r.matched[pair.truth > 0]))
             log(f"  {method:9s} {rows[method]}")
+            if method == "sgm":       # the default before the weighted median of the filled pixels
+                r, t = _timed(functools.partial(match, pair.left, pair.right, method=method, max_disp=pair.max_disp,
+                                                options=PLAIN), runs)
+                rows["sgm-plain"] = {**score(r.disparity, pair.truth), "time_s": t}
+                log(f"  sgm-plain {rows['sgm-plain']}")
             if method == "sgbm":
                 why = np.where(np.isfinite(r.disparity), 0, refine.MISMATCHED).astype(np.uint8)
                 filled, _ = refine.fill_holes(r.disparity, why)
                 rows["sgbm+fill"] = {**score(filled, pair.truth), "time_s": None}
                 log(f"  sgbm+fill {rows['sgbm+fill']}")
         with tempfile.TemporaryDirectory() as tmp:
-            ours, theirs = [], []
-            for _ in range(runs):            # alternate, so both see the same machine load
+            ours, plain, theirs = [], [], []
+            for _ in range(runs):            # alternate, so all see the same machine load
                 ours += _process(pair, "sgm", 1, tmp)
+                plain += _process(pair, "sgm", 1, tmp, ("--option", "wm_radius=0"))
                 theirs += _process(pair, "sgbm", 1, tmp)
-        whole = {"sgm_s": statistics.median(ours), "sgbm_s": statistics.median(theirs)}
+        whole = {"sgm_s": statistics.median(ours), "sgm_plain_s": statistics.median(plain),
+                 "sgbm_s": statistics.median(theirs)}
         whole["time_ratio"] = whole["sgm_s"] / whole["sgbm_s"]
+        whole["plain_time_ratio"] = whole["sgm_plain_s"] / whole["sgbm_s"]
+        whole["plain_bad2_ratio"] = rows["sgm-plain"]["bad2"] / rows["sgbm"]["bad2"]
         whole["bad2_ratio"] = rows["sgm"]["bad2"] / rows["sgbm"]["bad2"]
         log(f"  whole processes: {whole}")
         results[name] = {"methods": rows, "whole_process": whole, "tuned_on": name in TUNING}

@@ -227,3 +227,60 @@ def finish(cost: np.ndarray, *, min_disp: int, max_disp: int, subpixel: str = "p
         disp, filled = fill_holes(disp, why)
     timings["refine"] = time.perf_counter() - t
     return DisparityMap(disp, confidence, min_disp, max_disp, filled, timings)
+
+
+def weighted_median_fill(disp: np.ndarray, filled: np.ndarray, guide: np.ndarray, *, radius: int = 9,
+                         step: int = 1, sigma_colour: float = 25.0, sigma_space: float = 9.0,
+                         filled_vote: float = 1.0, bin_px: float = 1.0) -> np.ndarray:
+    """Re-estimate the ``filled`` pixels of ``disp`` as the bilaterally weighted median of their
+    neighbourhood (the post-processing of Rhemann et al. 2011 / Hosni et al. 2013 after filling
+    occlusions with the background).
+
+    Every pixel ``q`` within ``radius`` of a filled pixel ``p`` (every ``step``-th offset) votes for its
+    disparity with the weight ``exp(-|p - q|^2 / sigma_space^2 - |I(p) - I(q)|^2 / sigma_colour^2)``
+    (``filled_vote`` times that for votes of other filled pixels); the median is taken over bins of
+    ``bin_px`` pixels. Matched pixels are left as they are.
+    """
+    holes = filled & np.isfinite(disp)
+    if not holes.any() or radius <= 0:
+        return disp
+    h, w = disp.shape
+    r = int(radius)
+    finite = np.isfinite(disp)
+    lo = float(disp[finite].min())
+    nbins = int((disp[finite].max() - lo) / bin_px) + 1
+    # Padded by the radius (edge-replicated), so that a neighbour is one flat index offset away.
+    bins = np.pad(np.where(finite, np.clip(np.round((disp - lo) / bin_px), 0, nbins - 1), 0).astype(np.int32), r,
+                  mode="edge").ravel()
+    vote = np.pad(np.where(finite, np.where(filled, np.float32(filled_vote), np.float32(1.0)), np.float32(0.0)),
+                  r, mode="edge").ravel()
+    g = np.asarray(guide, np.float32)
+    g = g[..., None] if g.ndim == 2 else g
+    g = np.pad(g, ((r, r), (r, r), (0, 0)), mode="edge")
+    wp = w + 2 * r
+    g = g.reshape(-1, g.shape[2])
+    ys, xs = np.nonzero(holes)
+    n = ys.size
+    centre = (ys + r) * wp + (xs + r)
+    gc = g[centre]
+    base = np.arange(n, dtype=np.int32) * np.int32(nbins)
+    inv_c = np.float32(-1.0 / sigma_colour ** 2)
+    offsets = [(dy, dx) for dy in range(-r, r + 1, step) for dx in range(-r, r + 1, step)]
+    hist = np.zeros(n * nbins, np.float64)
+    per_batch = max(1, 4_000_000 // n)
+    for i in range(0, len(offsets), per_batch):
+        idx, wts = [], []
+        for dy, dx in offsets[i:i + per_batch]:
+            q = centre + (dy * wp + dx)
+            diff = g[q] - gc
+            wgt = np.exp(np.einsum("ij,ij->i", diff, diff) * inv_c)
+            wgt *= vote[q] * np.float32(np.exp(-(dy * dy + dx * dx) / sigma_space ** 2))
+            idx.append(base + bins[q])
+            wts.append(wgt)
+        hist += np.bincount(np.concatenate(idx), weights=np.concatenate(wts), minlength=n * nbins)
+    cum = hist.reshape(n, nbins).cumsum(axis=1)
+    k = np.argmax(cum >= 0.5 * cum[:, -1:], axis=1)
+    out = disp.copy()
+    out[ys, xs] = (lo + k * bin_px).astype(np.float32)
+    return out
+

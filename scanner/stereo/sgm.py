@@ -12,7 +12,11 @@ sub-pixel refinement; the right view's disparities come from the same volume
 and a left-right check rejects occlusions and mismatches; small disconnected
 speckles are removed; a per-pixel confidence comes from the distinctiveness of
 the minimum; then holes are filled (occlusions with the background, mismatches
-with their neighbours' median) and marked ``filled``, with confidence 0.
+with their neighbours' median), marked ``filled``, with confidence 0, and
+re-estimated as the colour-weighted median of their neighbourhood (Rhemann et
+al. 2011, Hosni et al. 2013), which puts the filled disparities' edges on the
+image's colour edges. The left image's colour guides it when the pair is given
+in colour.
 
 The aggregation is a sequential recurrence along each path, but every pixel of
 a path *front* (a whole image row for the six paths with a vertical
@@ -73,6 +77,12 @@ class SGMOptions:
         Interpolate the rejected pixels (marked ``filled``, confidence 0).
     median : int
         Size of a median filter applied to the matched disparities before filling (0 or 1: none).
+    wm_radius, wm_step, wm_sigma, wm_space : int, int, float, float
+        The filled pixels re-estimated as the weighted median of the disparities within ``wm_radius``
+        (every ``wm_step``-th pixel), weighted by colour similarity (``wm_sigma`` grey levels) and
+        distance (``wm_space`` pixels) to the filled pixel (:func:`scanner.stereo.refine.weighted_median_fill`);
+        ``wm_radius`` 0 keeps the plain background / median fill. Chosen on the tuning data
+        (mean bad-2.0 2.65% -> 2.50%, Tsukuba 3.63% -> 2.93%), the values those papers use.
     """
 
     cost: str = "census+grad"
@@ -89,6 +99,10 @@ class SGMOptions:
     speckle_diff: float = 1.0
     fill: bool = True
     median: int = 3
+    wm_radius: int = 9
+    wm_step: int = 3
+    wm_sigma: float = 25.0
+    wm_space: float = 9.0
 
     def __post_init__(self) -> None:
         if self.directions not in (8, 16):
@@ -269,6 +283,7 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
     options : SGMOptions
     """
     a, b = check_pair(left, right)
+    guide = np.asarray(left, np.float32)[..., :3] if np.ndim(left) == 3 and np.shape(left)[2] >= 3 else a
     min_disp, max_disp = check_range(min_disp, max_disp, a.shape[1])
     if not isinstance(options, SGMOptions):
         raise ScannerError("sgm options must be SGMOptions")
@@ -281,7 +296,14 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
     total = aggregate(cost, a, p1=options.p1, p2=options.p2, p2_edge=options.p2_edge,
                       directions=options.directions)
     timings["aggregate"] = time.perf_counter() - t
-    return refine.finish(total, min_disp=min_disp, max_disp=max_disp, subpixel=options.subpixel,
+    result = refine.finish(total, min_disp=min_disp, max_disp=max_disp, subpixel=options.subpixel,
                          lr_max_diff=options.lr_max_diff, uniqueness=options.uniqueness,
                          speckle_size=options.speckle_size, speckle_diff=options.speckle_diff,
                          fill=options.fill, median=options.median, timings=timings)
+    if options.wm_radius > 0 and options.fill:
+        t = time.perf_counter()
+        result.disparity = refine.weighted_median_fill(result.disparity, result.filled, guide,
+                                                       radius=options.wm_radius, step=options.wm_step,
+                                                       sigma_colour=options.wm_sigma, sigma_space=options.wm_space)
+        timings["weighted_median"] = time.perf_counter() - t
+    return result
