@@ -250,6 +250,27 @@ def rectify_pair(left: CameraModel, pair: StereoPair, *, alpha: float = 0.0,
                          float(np.max(np.abs(d))) if d.size else None)
 
 
+def rectification_of(left: CameraModel, right: CameraModel, r1: np.ndarray, r2: np.ndarray, rectified_k: np.ndarray,
+                     baseline_m: float) -> Rectification:
+    """The rectification a device applies itself (an OAK's StereoDepth), from its rectifying rotations
+    ``r1``, ``r2`` (unrectified camera frame to rectified, OpenCV's convention), the intrinsics both
+    rectified images share and the baseline: the same projections, disparity-to-depth matrix and remap
+    tables that :func:`rectify_pair` would give for that choice (disparities ``x_left - x_right``, one
+    principal point)."""
+    k = np.asarray(rectified_k, dtype=float)
+    if not baseline_m > 0:
+        raise ScannerError(f"the stereo baseline must be positive, got {baseline_m} m")
+    f, cx, cy = k[0, 0], k[0, 2], k[1, 2]
+    p1 = np.hstack([k, np.zeros((3, 1))])
+    p2 = p1.copy()
+    p2[0, 3] = -f * baseline_m
+    q = np.array([[1.0, 0, 0, -cx], [0, 1, 0, -cy], [0, 0, 0, f], [0, 0, 1.0 / baseline_m, 0]])
+    size = (left.width, left.height)
+    lm = cv2.initUndistortRectifyMap(left.K, left.dist, np.asarray(r1, float), k, size, cv2.CV_32FC1)
+    rm = cv2.initUndistortRectifyMap(right.K, right.dist, np.asarray(r2, float), k, size, cv2.CV_32FC1)
+    return Rectification(np.asarray(r1, float), np.asarray(r2, float), p1, p2, q, lm, rm, None, None)
+
+
 def rectify(result: StereoResult, *, alpha: float = 0.0) -> Rectification:
     """Rectification of a calibrated pair and its remaining vertical disparity on the calibration corners."""
     return rectify_pair(result.left_camera, result.stereo_pair(), alpha=alpha, corners=list(result.corners.values()))

@@ -54,6 +54,12 @@ class StereoViewProducts:
     timings_s: dict[str, float]
 
 
+def scan_options(matcher: str) -> dict:
+    """Matcher options for range scans, which leave the filled pixels out: SGM skips re-estimating them
+    (its weighted median; the scans are the same, in less time)."""
+    return {"wm_radius": 0} if matcher == "sgm" else {}
+
+
 def search_range(left: np.ndarray, right: np.ndarray, lo: int, hi: int, *, margin_px: int) -> tuple[int, int]:
     """The disparity range the scene spans, from an SGM pass at a quarter of the size over ``[lo, hi)``."""
     h, w = left.shape[:2]
@@ -83,7 +89,7 @@ def process_active_stereo_view(left: np.ndarray, right: np.ndarray, calibration:
     t1 = time.perf_counter()
     lo, hi = search_range(a, b, lo, hi, margin_px=options.coarse_margin_px)
     t2 = time.perf_counter()
-    disparity = match(a, b, method=options.matcher, min_disp=lo, max_disp=hi)
+    disparity = match(a, b, method=options.matcher, min_disp=lo, max_disp=hi, options=scan_options(options.matcher))
     t3 = time.perf_counter()
     scan = geometry.range_scan(disparity, calibration, angle_deg, volume=volume, min_confidence=options.min_confidence)
     t4 = time.perf_counter()

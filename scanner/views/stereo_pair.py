@@ -79,7 +79,9 @@ class StereoGeometry:
         return volume.crop(scan)
 
 
-def _scaled(rect: Rectification, scale: float) -> Rectification:
+def scaled_rectification(rect: Rectification, scale: float) -> Rectification:
+    """The rectification of the same pair with its images resized by ``scale`` (projections scaled; the
+    remap tables are placeholders of the scaled size: scaled images are resized rectified ones)."""
     if scale == 1.0:
         return rect
     s = np.diag([scale, scale, 1.0])
@@ -108,5 +110,5 @@ def stereo_geometry(calibration: RigCalibration, *, scale: float = 1.0) -> Stere
         if len(_CACHE) > 8:
             _CACHE.clear()
         rect = rectify_pair(calibration.camera, pair, alpha=1.0)
-        _CACHE[key] = StereoGeometry(rect, float(scale), _scaled(rect, float(scale)))
+        _CACHE[key] = StereoGeometry(rect, float(scale), scaled_rectification(rect, float(scale)))
     return _CACHE[key]
