@@ -20,6 +20,7 @@ import argparse
 import functools
 import itertools
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -120,20 +121,23 @@ def _process(pair, method, runs, folder, extra=()):
     subprocess.run(cmd, check=True, capture_output=True)
     times = []
     for _ in range(runs):
+        c = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
-        times.append(time.perf_counter() - t)
+        wall = time.perf_counter() - t
+        d = resource.getrusage(resource.RUSAGE_CHILDREN)
+        times.append((wall, d.ru_utime + d.ru_stime - c.ru_utime - c.ru_stime))
     return times
 
 
-def benchmark(pair_names, runs, skip):
+def benchmark(pair_names, runs, skip, whole_only=False):
     results = {}
     for name in pair_names:
         pair = middlebury(name)
         log(f"{name}: {pair.left.shape[1]}x{pair.left.shape[0]}, disparities 0..{pair.max_disp - 1}")
         rows = {}
         for method in matcher_names():
-            if method in skip:
+            if method in skip or (whole_only and method not in ("sgm", "sgbm")):
                 continue
             r, t = _timed(functools.partial(match, pair.left, pair.right, method=method, max_disp=pair.max_disp),
                           1 if method == "graphcut" else runs)
@@ -157,10 +161,14 @@ def benchmark(pair_names, runs, skip):
                 ours += _process(pair, "sgm", 1, tmp)
                 plain += _process(pair, "sgm", 1, tmp, ("--option", "wm_radius=0"))
                 theirs += _process(pair, "sgbm", 1, tmp)
-        whole = {"sgm_s": statistics.median(ours), "sgm_plain_s": statistics.median(plain),
-                 "sgbm_s": statistics.median(theirs)}
+        whole = {}
+        for key, runs_ in (("sgm", ours), ("sgm_plain", plain), ("sgbm", theirs)):
+            whole[f"{key}_s"] = statistics.median(w for w, _ in runs_)
+            whole[f"{key}_cpu_s"] = statistics.median(c for _, c in runs_)
         whole["time_ratio"] = whole["sgm_s"] / whole["sgbm_s"]
         whole["plain_time_ratio"] = whole["sgm_plain_s"] / whole["sgbm_s"]
+        whole["cpu_ratio"] = whole["sgm_cpu_s"] / whole["sgbm_cpu_s"]
+        whole["plain_cpu_ratio"] = whole["sgm_plain_cpu_s"] / whole["sgbm_cpu_s"]
         whole["plain_bad2_ratio"] = rows["sgm-plain"]["bad2"] / rows["sgbm"]["bad2"]
         whole["bad2_ratio"] = rows["sgm"]["bad2"] / rows["sgbm"]["bad2"]
         log(f"  whole processes: {whole}")
@@ -174,6 +182,8 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--skip", default="", help="methods to leave out, e.g. graphcut")
     ap.add_argument("--tune", action="store_true", help="run the grid searches on the tuning data instead")
+    ap.add_argument("--whole-only", action="store_true", help="only the default, sgm-plain and sgbm, then the "
+                    "whole-process comparison")
     args = ap.parse_args()
     if args.tune:
         pairs = tuning_pairs()
@@ -183,7 +193,7 @@ def main() -> None:
                "sgbm": {"bad2": b_sgbm, "options": asdict(o_sgbm)}}
     else:
         out = {"pairs": benchmark([p for p in args.pairs.split(",") if p], args.runs,
-                                  {s for s in args.skip.split(",") if s}),
+                                  {s for s in args.skip.split(",") if s}, args.whole_only),
                "defaults": {"sgm": asdict(make_options("sgm")), "sgbm": asdict(make_options("sgbm"))}}
     print(json.dumps(out, default=str))
 

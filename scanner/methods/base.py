@@ -169,6 +169,10 @@ class ScanMethod(ABC):
     capture_options: ClassVar[tuple[str, ...]] = ()
     #: Whether frames are stored in colour (else colour cameras' frames are stored grey).
     colour: ClassVar[bool] = False
+    #: Registration options this method's range scans need instead of the defaults (fields of
+    #: :class:`scanner.registration.multiview.RegistrationOptions`), e.g. a larger ICP floor for scans
+    #: whose surfaces are distorted more than structured light's, on which the defaults were measured.
+    registration_overrides: ClassVar[Mapping[str, Any]] = {}
 
     def __init__(self, options: Any = None) -> None:
         self.options = self.Options() if options is None else options

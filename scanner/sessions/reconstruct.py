@@ -35,6 +35,7 @@ from scanner.geometry.working_volume import WorkingVolume
 from scanner.io import previews
 from scanner.io.mesh import Mesh, write_mesh
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.methods import method_class, method_names
 from scanner.methods.base import MethodScan
 from scanner.progress.events import artifact, task
 from scanner.registration.multiview import RegistrationOptions
@@ -75,7 +76,11 @@ def registration_options(session: Session, calibration: RigCalibration | None = 
                             repeatability_deg=session.manifest.turntable_repeatability_deg)
     log.info("turntable prior: %.3f deg about the axis, %.3f deg tilt, %.3f mm (%s)", prior.turntable_sigma_deg,
              prior.turntable_tilt_sigma_deg, prior.turntable_sigma_m * 1e3, prior.source)
-    return prior.options()
+    overrides = dict(method_class(session.manifest.method).registration_overrides) \
+        if session.manifest.method in method_names() else {}
+    if overrides:
+        log.info("registration options of the %s method: %s", session.manifest.method, overrides)
+    return prior.options(**overrides)
 
 
 def default_options(session: Session, *, voxel_m: float | None = None, register_views: bool = True

@@ -138,3 +138,19 @@ def test_bad_input_is_a_clear_error():
         make_options("sgm", {"p3": 1})
     with pytest.raises(ScannerError, match="p1 < p2"):
         make_options("sgm", {"p1": 50, "p2": 10})
+
+
+def test_weighted_median_puts_filled_disparities_on_the_colour_edge():
+    from scanner.stereo.refine import weighted_median_fill
+
+    h, w = 40, 80
+    truth = np.where(np.arange(w)[None, :] >= 40, 20.0, 10.0) * np.ones((h, 1), np.float32)
+    guide = np.where(truth > 15, 200.0, 50.0).astype(np.float32)
+    filled = np.zeros((h, w), bool)
+    filled[:, 37:43] = True                # an occlusion band run 3 px past the edge, filled with the background
+    disp = np.where(filled, 10.0, truth).astype(np.float32)
+    out = weighted_median_fill(disp, filled, guide, radius=9, step=1)
+    np.testing.assert_array_equal(out[~filled], disp[~filled])           # matched pixels are kept
+    assert np.mean(out[filled] == truth[filled]) > 0.95                  # the step is back on the edge
+    grey = weighted_median_fill(disp, filled, np.zeros((h, w), np.float32), radius=9, step=1)
+    assert np.mean(grey[filled] == truth[filled]) < 0.8                  # without colour, only distance decides

@@ -1,8 +1,8 @@
 """The default matcher against tuned StereoSGBM on a real Middlebury pair it was never tuned on (Venus).
 
-Figures from ``benchmarks/stereo.py`` (bad-2.0, unmatched pixels counted as bad): SGM 1.29%, StereoSGBM
-2.04% (ratio 0.63). Teddy, the other untuned pair, gives 10.7% and 12.6% (ratio 0.85, short of the 0.8
-asked): see the README.
+Figures from ``benchmarks/stereo.py`` (bad-2.0, unmatched pixels counted as bad): SGM 1.11% (1.29% without
+its weighted median of the filled pixels), StereoSGBM 2.04% (ratio 0.54). Teddy, the other untuned pair,
+gives 10.8% and 12.6% (ratio 0.85, short of the 0.8 asked): see the README.
 """
 
 import numpy as np
@@ -28,5 +28,5 @@ def test_sgm_beats_tuned_sgbm_on_venus():
         return float(np.mean((~np.isfinite(d) | (np.abs(d - truth) > 2.0))[known]))
 
     ours, theirs = bad2("sgm"), bad2("sgbm")
-    assert ours < 0.026, ours                      # measured 0.0129
-    assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.63 x
+    assert ours < 0.022, ours                      # measured 0.0111
+    assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.54 x
