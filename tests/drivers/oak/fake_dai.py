@@ -245,3 +245,11 @@ def make_dai(devices):
     dai.Device, dai.CameraControl, dai.Pipeline = Device, CameraControl, Pipeline
     dai.node = SimpleNamespace(Camera=CameraNode, StereoDepth=StereoNode)
     return dai
+
+
+def fake_oak() -> FakeOak:
+    """One fake OAK, the only device of its own fake depthai module (``oak.dai``)."""
+    devices = []
+    dai = make_dai(devices)
+    devices.append(FakeOak(dai))
+    return devices[0]

@@ -11,16 +11,13 @@ from calibration.rig_calibration import RigCalibration
 from drivers.errors import DeviceError, DeviceTimeoutError
 from drivers.oak.camera import OakCamera
 from drivers.oak.depth import OakStereoDepth
-from tests.drivers.oak.fake_dai import RECTIFY, RIGHT_FROM_LEFT, FakeOak, ImgType, LensModel, Msg, Socket, make_dai
+from tests.drivers.oak.fake_dai import RECTIFY, RIGHT_FROM_LEFT, ImgType, LensModel, Msg, Socket, fake_oak, make_dai
 from tests.paths import ROOT
 
 
 @pytest.fixture
 def oak():
-    devices = []
-    dai = make_dai(devices)
-    devices.append(FakeOak(dai))
-    return devices[0]
+    return fake_oak()
 
 
 def test_pipeline_controls_and_ir_for_a_mono_camera(oak):

@@ -40,3 +40,20 @@ def test_prior_from_the_calibration_quality_and_step():
     none = turntable_prior(None)
     assert "defaults" in none.source
     assert dataclasses.asdict(none.options())["turntable_sigma_deg"] == none.turntable_sigma_deg
+
+
+def test_a_method_overrides_registration_options_for_its_scans_only():
+    from types import SimpleNamespace
+
+    from scanner.methods.active_stereo import ActiveStereoMethod
+
+    def options(method):
+        manifest = SimpleNamespace(method=method, devices={}, turntable_repeatability_deg=None)
+        return registration_options(SimpleNamespace(manifest=manifest), SimpleNamespace(quality={}))
+
+    gray, stereo = options("gray"), options("active-stereo")
+    assert gray == turntable_prior({}).options()                       # the other methods: unchanged
+    assert ActiveStereoMethod.registration_overrides
+    for name, value in ActiveStereoMethod.registration_overrides.items():
+        assert getattr(stereo, name) == value != getattr(gray, name)
+    assert dataclasses.replace(stereo, **{k: getattr(gray, k) for k in ActiveStereoMethod.registration_overrides}) == gray

@@ -9,15 +9,12 @@ import pytest
 from calibration.errors import ScannerError
 from drivers.oak.depth import OakStereoDepth
 from scanner.views.oak_stereo import OakStereoOptions, disparity_range, oak_range_scan, rectified_pair_scan
-from tests.drivers.oak.fake_dai import RECTIFY, FakeOak, Msg, make_dai
+from tests.drivers.oak.fake_dai import RECTIFY, Msg, fake_oak
 
 
 @pytest.fixture
 def oak():
-    devices = []
-    dai = make_dai(devices)
-    devices.append(FakeOak(dai))
-    return devices[0]
+    return fake_oak()
 
 
 def plane_pair(disparity_px: int, size=(400, 640), seed=3):
