@@ -79,10 +79,12 @@ class ActiveStereoMethod(ScanMethod):
     #: ICP between these scans is biased far more than between structured-light scans, on which the
     #: registration's ICP floor (0.02 deg, 0.01 mm) was measured: speckle-stereo surfaces carry
     #: disparity ripples and fattened depth edges fixed in the camera, not on the object. On the demo's
-    #: grey vase the accepted ICP edges corrected the (0.05 deg accurate) turntable poses by
-    #: ICP_BIAS_NOTE, and with the structured-light floor registration made the poses worse (see
-    #: the README). The floor is set to that measured bias, so ICP can no longer pull the poses by
-    #: more than it is worth; the turntable prior then decides where the scans cannot.
+    #: grey vase the accepted ICP edges corrected turntable poses that were right within 0.05 deg
+    #: (median) by 0.11-0.74 deg (median 0.46; 1280 px cameras) and 0.26-0.86 deg (640 px), and with
+    #: the structured-light floor registration made the poses worse (0.05 -> 0.34 deg; see the README).
+    #: The floor is set to that measured bias (and the translation floor by the same factor, 25), so
+    #: ICP can no longer pull the poses by more than it is worth; the turntable prior decides where
+    #: the scans cannot.
     registration_overrides = {"icp_floor_deg": 0.5, "icp_floor_m": 2.5e-4}
 
     def needs(self) -> DeviceNeeds:
