@@ -30,3 +30,20 @@ def test_sgm_beats_tuned_sgbm_on_venus():
     ours, theirs = bad2("sgm"), bad2("sgbm")
     assert ours < 0.022, ours                      # measured 0.0111
     assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.54 x
+
+
+TEDDY = SHARED_DATA / "stereo" / "teddy"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not TEDDY.is_dir(), reason="shared stereo data not present")
+def test_sgm_on_teddy_pins_the_readme_figure():
+    import cv2
+
+    left = cv2.imread(str(TEDDY / "im2.png"), cv2.IMREAD_COLOR)[..., ::-1]
+    right = cv2.imread(str(TEDDY / "im6.png"), cv2.IMREAD_COLOR)[..., ::-1]
+    truth = cv2.imread(str(TEDDY / "disp2.pgm"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 4.0
+    known = truth > 0
+    d = match(left, right, method="sgm", max_disp=64).disparity
+    ours = float(np.mean((~np.isfinite(d) | (np.abs(d - truth) > 2.0))[known]))
+    assert ours < 0.2, ours                        # measured 0.108; tuned StereoSGBM 0.126 (ratio 0.85, not 0.8)
