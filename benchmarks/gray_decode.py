@@ -286,8 +286,9 @@ def main(argv=None) -> int:
     runs = args.runs
     opencv_runs = args.opencv_runs or runs
     pw, ph = PROJECTOR
-    result: dict = {"ours_ms": None, "opencv_ms": None, "floor_ms": None, "speedup_vs_opencv": None,
-                    "ratio_to_floor": None, "runs": runs,
+    result: dict = {"ours_ms": None, "opencv_cpp_ms_per_view": None, "speedup_vs_opencv_cpp": None,
+                    "floor_ms": None, "ratio_to_floor": None,
+                    "opencv_ms": None, "speedup_vs_opencv": None, "runs": runs,
                     "camera": f"{CAMERA[0]}x{CAMERA[1]}", "projector": f"{pw}x{ph}"}
     error = None
     with tempfile.TemporaryDirectory(prefix="scanner-bench-") as tmp:
@@ -341,7 +342,15 @@ def main(argv=None) -> int:
         buf = np.empty_like(frames)
         floor_ms, floor_runs, _ = time_ms(lambda: np.copyto(buf, frames), runs=max(runs, 5))
         log(f"floor (copy of {frames.nbytes / 1e6:.1f} MB): {floor_ms:.2f} ms median")
+        # Also from interleaved pairs (one decode, then one copy: both see the same moment's load, but
+        # each decode starts cold, after the copy has flushed the caches).
+        pairs = [(time_ms(lambda: decode_gray_code(frames, seq), runs=1, warmup=0)[0],
+                  time_ms(lambda: np.copyto(buf, frames), runs=1, warmup=0)[0]) for _ in range(max(runs, 5))]
+        ratio = float(np.median([d / c for d, c in pairs]))
+        log(f"ratio to the floor {ours_ms / floor_ms:.2f} (medians); {ratio:.2f} as the median of "
+            f"{len(pairs)} interleaved cold pairs")
         result.update({"ours_ms": ours_ms, "floor_ms": floor_ms, "ratio_to_floor": ours_ms / floor_ms,
+                       "ratio_to_floor_interleaved": ratio, "ratio_pairs_ms": pairs,
                        "ours_single_thread_ms": ours_1t_ms, "ours_threads": nthreads,
                        "ours_runs_ms": ours_runs, "floor_runs_ms": floor_runs,
                        "frames": int(frames.shape[0]), "frame_bytes_total": int(frames.nbytes),
@@ -381,6 +390,9 @@ def main(argv=None) -> int:
                     if k in cv:
                         result[k] = cv[k]
                 if "opencv_cpp_stereo_decode_ms" in cv:
+                    # The headline: OpenCV's C++ decoder per view (its stereo decode() decodes two views).
+                    result["opencv_cpp_ms_per_view"] = cv["opencv_cpp_stereo_decode_ms"] / 2
+                    result["speedup_vs_opencv_cpp"] = result["opencv_cpp_ms_per_view"] / ours_ms
                     result["opencv_cpp_stereo_decode_note"] = (
                         "reference only: C++ decode() given the same view as both cameras (C++ getProjPixel on "
                         "both views' lit pixels plus the disparity map, no Python per-pixel overhead); "
@@ -399,6 +411,9 @@ def main(argv=None) -> int:
                     "agreement_row": float(((dec.row == cv_row) & both).sum() / nb) if nb else None,
                     "opencv_within_1px_of_truth": accuracy(cv_col, cv_row, cv_valid),
                 })
+                if result.get("speedup_vs_opencv_cpp") is not None:
+                    log(f"OpenCV C++ decode(): {result['opencv_cpp_ms_per_view']:.1f} ms per view; ours is "
+                        f"{result['speedup_vs_opencv_cpp']:.1f}x faster")
                 log(f"OpenCV: {cv['opencv_ms']:.0f} ms median; speedup {result['speedup_vs_opencv']:.1f}x; "
                     f"agreement {result['agreement']:.4f} on {nb} pixels valid for both")
 

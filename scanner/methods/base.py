@@ -173,6 +173,11 @@ class ScanMethod(ABC):
     #: :class:`scanner.registration.multiview.RegistrationOptions`), e.g. a larger ICP floor for scans
     #: whose surfaces are distorted more than structured light's, on which the defaults were measured.
     registration_overrides: ClassVar[Mapping[str, Any]] = {}
+    #: Whether each range scan comes from one station's frames alone, so that stations can be processed
+    #: apart and give the same scans: as soon as each is captured (:mod:`scanner.sessions.streaming`) or as
+    #: separate tasks of ``scanner batch``. False (the safe default): the method combines stations (a laser
+    #: sweep's sectors) and is run over the whole session at once.
+    independent_stations: ClassVar[bool] = False
 
     def __init__(self, options: Any = None) -> None:
         self.options = self.Options() if options is None else options

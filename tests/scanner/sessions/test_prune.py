@@ -20,17 +20,17 @@ def reconstructed(tmp_path_factory):
     return tmp, session
 
 
-def _pngs(session: Session) -> list:
-    return sorted((session.path / "frames").rglob("*.png"))
+def _frame_files(session: Session) -> list:
+    return sorted(p for p in (session.path / "frames").rglob("*") if p.suffix in (".tif", ".png"))
 
 
 def test_decoded_keeps_the_colour_frames_and_the_session_resumes_and_reprocesses(reconstructed):
     tmp, session = reconstructed
     before = read_mesh(session.path / "mesh.ply")
-    size = sum(p.stat().st_size for p in _pngs(session))
+    size = sum(p.stat().st_size for p in _frame_files(session))
     freed = prune_session_frames(session, "decoded")
-    kept = _pngs(session)
-    assert {p.name[4:] for p in kept} == {"white.png", "black.png"} and len(kept) == 2 * len(session.stations)
+    kept = _frame_files(session)
+    assert {p.stem[4:] for p in kept} == {"white", "black"} and len(kept) == 2 * len(session.stations)
     assert freed == size - sum(p.stat().st_size for p in kept) and freed > 0.9 * size
     session = Session(session.path)
     assert session.frames_removed and session.validate() == []
@@ -50,7 +50,7 @@ def test_decoded_keeps_the_colour_frames_and_the_session_resumes_and_reprocesses
 def test_none_removes_every_frame_and_the_session_stays_complete(reconstructed):
     _, session = reconstructed
     prune_session_frames(session, "none")
-    assert _pngs(session) == []
+    assert _frame_files(session) == []
     assert Session(session.path).validate() == [] and len(session.completed_indices()) == len(session.stations)
 
 
@@ -60,4 +60,4 @@ def test_a_session_without_range_scans_keeps_its_frames(tmp_path):
         prune_session_frames(session, "decoded")
     with pytest.raises(ScannerError, match="keep-frames must be one of"):
         prune_session_frames(session, "some")
-    assert len(_pngs(session)) == sum(len(s.frames) for s in session.stations)
+    assert len(_frame_files(session)) == sum(len(s.frames) for s in session.stations)
