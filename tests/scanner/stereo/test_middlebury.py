@@ -12,38 +12,30 @@ from scanner.stereo import match
 from tests.paths import SHARED_DATA
 
 VENUS = SHARED_DATA / "stereo" / "venus"
+TEDDY = SHARED_DATA / "stereo" / "teddy"
+
+
+def _bad2(folder, scale: float, max_disp: int, method: str) -> float:
+    """bad-2.0 (unmatched counted as bad) of ``method`` on the im2/im6 pair in ``folder``."""
+    import cv2
+
+    left = cv2.imread(str(folder / "im2.png"), cv2.IMREAD_COLOR)[..., ::-1]
+    right = cv2.imread(str(folder / "im6.png"), cv2.IMREAD_COLOR)[..., ::-1]
+    truth = cv2.imread(str(folder / "disp2.pgm"), cv2.IMREAD_UNCHANGED).astype(np.float32) / scale
+    known = truth > 0
+    d = match(left, right, method=method, max_disp=max_disp).disparity
+    return float(np.mean((~np.isfinite(d) | (np.abs(d - truth) > 2.0))[known]))
 
 
 @pytest.mark.skipif(not VENUS.is_dir(), reason="shared stereo data not present")
 def test_sgm_beats_tuned_sgbm_on_venus():
-    import cv2
-
-    left = cv2.imread(str(VENUS / "im2.png"), cv2.IMREAD_COLOR)[..., ::-1]
-    right = cv2.imread(str(VENUS / "im6.png"), cv2.IMREAD_COLOR)[..., ::-1]
-    truth = cv2.imread(str(VENUS / "disp2.pgm"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 8.0
-    known = truth > 0
-
-    def bad2(method):
-        d = match(left, right, method=method, max_disp=32).disparity
-        return float(np.mean((~np.isfinite(d) | (np.abs(d - truth) > 2.0))[known]))
-
-    ours, theirs = bad2("sgm"), bad2("sgbm")
+    ours, theirs = _bad2(VENUS, 8.0, 32, "sgm"), _bad2(VENUS, 8.0, 32, "sgbm")
     assert ours < 0.022, ours                      # measured 0.0111
     assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.54 x
-
-
-TEDDY = SHARED_DATA / "stereo" / "teddy"
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not TEDDY.is_dir(), reason="shared stereo data not present")
 def test_sgm_on_teddy_pins_the_readme_figure():
-    import cv2
-
-    left = cv2.imread(str(TEDDY / "im2.png"), cv2.IMREAD_COLOR)[..., ::-1]
-    right = cv2.imread(str(TEDDY / "im6.png"), cv2.IMREAD_COLOR)[..., ::-1]
-    truth = cv2.imread(str(TEDDY / "disp2.pgm"), cv2.IMREAD_UNCHANGED).astype(np.float32) / 4.0
-    known = truth > 0
-    d = match(left, right, method="sgm", max_disp=64).disparity
-    ours = float(np.mean((~np.isfinite(d) | (np.abs(d - truth) > 2.0))[known]))
+    ours = _bad2(TEDDY, 4.0, 64, "sgm")
     assert ours < 0.2, ours                        # measured 0.108; tuned StereoSGBM 0.126 (ratio 0.85, not 0.8)
