@@ -169,6 +169,10 @@ class ScanMethod(ABC):
     capture_options: ClassVar[tuple[str, ...]] = ()
     #: Whether frames are stored in colour (else colour cameras' frames are stored grey).
     colour: ClassVar[bool] = False
+    #: Registration options this method's range scans need instead of the defaults (fields of
+    #: :class:`scanner.registration.multiview.RegistrationOptions`), e.g. a larger ICP floor for scans
+    #: whose surfaces are distorted more than structured light's, on which the defaults were measured.
+    registration_overrides: ClassVar[Mapping[str, Any]] = {}
     #: Whether each range scan comes from one station's frames alone, so that stations can be processed
     #: apart and give the same scans: as soon as each is captured (:mod:`scanner.sessions.streaming`) or as
     #: separate tasks of ``scanner batch``. False (the safe default): the method combines stations (a laser
