@@ -256,6 +256,13 @@ def _positive(text: str, what: str) -> float:
 
 
 def _make(kind: str, size: tuple[int, int], square_m: float, marker_m: float | None, dictionary: str | None):
+    if len(size) != 2:
+        raise ScannerError(f"a board size has two numbers (columns, rows), got {list(size)}; {_SPEC_HELP}")
+    for what, value in (("square size", square_m), ("marker size", marker_m)):
+        if value is not None and not (np.isfinite(value) and 0 < value < 10):
+            raise ScannerError(f"board {what} must be a positive number of metres, got {value}; {_SPEC_HELP}")
+    if max(size) > 1000:
+        raise ScannerError(f"a board of {size[0]}x{size[1]} is not plausible; {_SPEC_HELP}")
     if kind == "checkerboard":
         if min(size) < 2:
             raise ScannerError(f"a checkerboard needs at least 2x2 inner corners, got {size[0]}x{size[1]}; "
@@ -315,7 +322,9 @@ def parse_board(spec: str | os.PathLike) -> Board:
             raise KeyError("type")
         except FileNotFoundError:
             raise ScannerError(f"board file {path} does not exist; {_SPEC_HELP}") from None
-        except (OSError, ValueError, KeyError, TypeError) as e:
+        except ScannerError as e:
+            raise ScannerError(f"board file {path}: {e}") from None
+        except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError, OverflowError) as e:
             raise ScannerError(f"cannot read board file {path} ({type(e).__name__}: {e}); {_SPEC_HELP}") from None
     raise ScannerError(f"wrong board spec {text!r}: {_SPEC_HELP}")
 

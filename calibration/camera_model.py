@@ -162,7 +162,33 @@ class CameraModel:
         return {"width": int(self.width), "height": int(self.height), "K": self.K.tolist(),
                 "dist": self.dist.tolist(), "rms_px": self.rms_px}
 
+    def check(self) -> None:
+        """Raise ValueError unless every number is usable: a whole positive image size, a finite ``K``
+        with positive focal lengths and last row (0, 0, 1), finite distortion and RMS."""
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 1_000_000:
+                raise ValueError(f"{name} {value!r} is not a whole number of pixels")
+        if not np.isfinite(self.K).all() or not (self.K[0, 0] > 0 and self.K[1, 1] > 0):
+            raise ValueError(f"K must be finite with positive focal lengths, got {self.K.tolist()}")
+        if not np.allclose(self.K[2], [0, 0, 1]):
+            raise ValueError(f"K's last row must be 0 0 1, got {self.K[2].tolist()}")
+        if not np.isfinite(self.dist).all():
+            raise ValueError(f"distortion coefficients that are not finite: {self.dist.tolist()}")
+        if self.rms_px is not None and not (isinstance(self.rms_px, (int, float)) and np.isfinite(self.rms_px)
+                                            and self.rms_px >= 0):
+            raise ValueError(f"rms_px {self.rms_px!r} is not a number >= 0")
+
     @classmethod
     def from_dict(cls, d: dict) -> CameraModel:
-        return cls(int(d["width"]), int(d["height"]), np.array(d["K"]), np.array(d.get("dist", [])),
-                   d.get("rms_px"))
+        """The model a :meth:`to_dict` dictionary describes; ValueError, TypeError or KeyError if it is not one."""
+        sizes = []
+        for name in ("width", "height"):
+            value = d[name]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+                raise ValueError(f"{name} {value!r} is not a whole number of pixels")
+            sizes.append(int(value))
+        model = cls(sizes[0], sizes[1], np.array(d["K"], dtype=float), np.array(d.get("dist", []), dtype=float),
+                    d.get("rms_px"))
+        model.check()
+        return model

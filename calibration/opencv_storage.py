@@ -30,15 +30,36 @@ SECOND_DIST_KEYS = ("D2", "distCoeffs2", "dist2", "distortion_coefficients_2")
 RMS_KEYS = ("avg_reprojection_error", "rms", "reprojection_error", "rms_px")
 
 
+def _matrix(node) -> np.ndarray | None:
+    """An ``!!opencv-matrix`` map, checked before OpenCV allocates it: ``rows x cols`` must be whole
+    numbers matching the length of ``data`` (OpenCV believes the header, and allocates gigabytes for a
+    damaged one, or fails with a cv2.error)."""
+    rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
+    if rows.empty() and cols.empty():
+        return None                                 # a map that is not a matrix
+    if not (rows.isInt() and cols.isInt()) or rows.real() < 0 or cols.real() < 0:
+        raise ValueError("its rows and cols are not whole numbers")
+    r, c = int(rows.real()), int(cols.real())
+    dt = node.getNode("dt").string() if not node.getNode("dt").empty() else "d"
+    channels = int(dt[:-1]) if dt[:-1].isdigit() else 1
+    n = data.size() if data.isSeq() else (1 if not data.empty() else 0)
+    if r * c * channels != n:
+        raise ValueError(f"it says {r}x{c} but its data holds {n} numbers")
+    try:
+        m = node.mat()
+    except cv2.error as e:
+        raise ValueError(f"OpenCV cannot read it ({e.err or e})") from None
+    return None if m is None else np.asarray(m, dtype=float)
+
+
 def _value(node) -> np.ndarray | float | None:
     if node is None or node.empty() or node.isNone():
         return None
     if node.isMap():
-        m = node.mat()
-        return None if m is None else np.asarray(m, dtype=float)
+        return _matrix(node)
     if node.isSeq():
         items = [_value(node.at(i)) for i in range(node.size())]
-        if any(v is None for v in items):
+        if any(v is None for v in items) or len({np.shape(v) for v in items}) > 1:
             return None
         return np.asarray(items, dtype=float)
     if node.isReal() or node.isInt():
@@ -46,9 +67,12 @@ def _value(node) -> np.ndarray | float | None:
     return None
 
 
-def _first(fs, keys: tuple[str, ...]):
+def _first(fs, keys: tuple[str, ...], path: Path | None = None):
     for k in keys:
-        v = _value(fs.getNode(k))
+        try:
+            v = _value(fs.getNode(k))
+        except ValueError as e:
+            raise ScannerError(f"{path}: the matrix {k} is damaged: {e}; export the calibration again") from None
         if v is not None:
             return k, v
     return None, None
@@ -111,11 +135,14 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
     translation_scale = 1.0 if translation_unit == "m" else 1e-3
     fs = _open(path)
     try:
-        k_key, k = _first(fs, CAMERA_MATRIX_KEYS)
+        k_key, k = _first(fs, CAMERA_MATRIX_KEYS, path)
         if k is None or np.size(k) != 9:
+            if k is not None:
+                raise ScannerError(f"{path}: the camera matrix {k_key} holds {np.size(k)} numbers, not the 9 of a "
+                                   f"3x3 matrix; export the calibration again")
             raise ScannerError(f"{path} has no 3x3 camera matrix (looked for {', '.join(CAMERA_MATRIX_KEYS)}); "
                                f"its keys are: {', '.join(_keys(fs)) or 'none'}")
-        _, dist = _first(fs, DIST_KEYS)
+        _, dist = _first(fs, DIST_KEYS, path)
         dist = np.zeros(5) if dist is None else np.asarray(dist, float).ravel()
         if dist.size > 8 and np.any(dist[8:] != 0):
             raise ScannerError(f"{path} uses OpenCV's thin-prism or tilted distortion model ({dist.size} "
@@ -123,28 +150,28 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
                                f"calibrate again with at most 8 coefficients")
         if dist.size not in (4, 5, 8):
             dist = np.concatenate([dist, np.zeros(5)])[: 5 if dist.size < 5 else 8]
-        w = _first(fs, ("image_width", "width"))[1]
-        h = _first(fs, ("image_height", "height"))[1]
+        w = _first(fs, ("image_width", "width"), path)[1]
+        h = _first(fs, ("image_height", "height"), path)[1]
         if w is None or h is None:
-            size = _first(fs, ("imageSize", "image_size", "img_size", "size"))[1]
+            size = _first(fs, ("imageSize", "image_size", "img_size", "size"), path)[1]
             if size is not None and np.size(size) == 2:
                 w, h = np.asarray(size, float).ravel()
         if w is None or h is None:
             if image_size is None:
                 raise ScannerError(f"{path} does not record the image size; pass --image-size WIDTHxHEIGHT")
             w, h = image_size
-        _, rms = _first(fs, RMS_KEYS)
+        _, rms = _first(fs, RMS_KEYS, path)
         camera = CameraModel(int(w), int(h), np.asarray(k).reshape(3, 3), dist,
                              None if rms is None else float(np.ravel(rms)[0]))
         rig = RigCalibration(camera=camera, source=f"opencv:{path.name}")
         rig.quality["camera"] = {"rms_px": camera.rms_px, "imported_from": str(path), "matrix_key": k_key}
-        _, r = _first(fs, ("R",))
-        _, t = _first(fs, ("T",))
+        _, r = _first(fs, ("R",), path)
+        _, t = _first(fs, ("T",), path)
         if r is not None and t is not None and np.size(r) in (3, 9) and np.size(t) == 3:
             r = np.asarray(r, float)
             rot = cv2.Rodrigues(r.reshape(3, 1))[0] if r.size == 3 else r.reshape(3, 3)
-            _, k2 = _first(fs, SECOND_MATRIX_KEYS)
-            _, d2 = _first(fs, SECOND_DIST_KEYS)
+            _, k2 = _first(fs, SECOND_MATRIX_KEYS, path)
+            _, d2 = _first(fs, SECOND_DIST_KEYS, path)
             right = CameraModel(int(w), int(h), camera.K if k2 is None else np.asarray(k2).reshape(3, 3),
                                 camera.dist if d2 is None else np.asarray(d2, float).ravel())
             t = np.asarray(t, float).ravel() * translation_scale
@@ -152,12 +179,16 @@ def read_opencv(path: str | os.PathLike, *, image_size: tuple[int, int] | None =
                 raise ScannerError(f"{path}: the stereo baseline T is {np.linalg.norm(t):g} long, which as metres "
                                    f"is implausible: it is probably in millimetres (OpenCV writes T in the board's "
                                    f"units); import with --translation-unit mm")
-            e = _first(fs, ("E",))[1]
-            f = _first(fs, ("F",))[1]
+            e = _first(fs, ("E",), path)[1]
+            f = _first(fs, ("F",), path)[1]
             rig.stereo = StereoPair(right, make_transform(rot, t),
                                     None if e is None else np.asarray(e).reshape(3, 3),
                                     None if f is None else np.asarray(f).reshape(3, 3))
+        rig.check()
         return rig
+    except (ValueError, TypeError, cv2.error) as e:
+        raise ScannerError(f"{path} does not hold a usable calibration ({e}); export it again from the tool "
+                           f"that wrote it") from None
     finally:
         fs.release()
 

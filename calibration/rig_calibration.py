@@ -25,6 +25,20 @@ from calibration.errors import ScannerError
 FORMAT_VERSION = 1
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.floating)) and not isinstance(value, bool) and bool(np.isfinite(value))
+
+
+def _check_rigid(what: str, pose) -> None:
+    pose = np.asarray(pose, dtype=float)
+    if pose.shape != (4, 4) or not np.isfinite(pose).all():
+        raise ValueError(f"{what} must be a finite 4x4 matrix")
+    r = pose[:3, :3]
+    if not (np.allclose(r @ r.T, np.eye(3), atol=1e-4) and np.linalg.det(r) > 0
+            and np.allclose(pose[3], [0, 0, 0, 1])):
+        raise ValueError(f"{what} is not a rigid transform (rotation and translation)")
+
+
 @dataclass(frozen=True, eq=False)
 class LaserPlane:
     """A laser sheet in the camera frame: points ``x`` with ``normal . x = distance_m``.
@@ -158,6 +172,39 @@ class RigCalibration:
             quality=dict(d.get("quality", {})),
         )
 
+    def check(self) -> None:
+        """Raise ValueError naming the part whose numbers cannot be used (not finite, not rigid, ...)."""
+        parts = [("camera", self.camera), ("projector", self.projector)]
+        parts += [("stereo right camera", self.stereo.right)] if self.stereo is not None else []
+        for what, model in parts:
+            if model is not None:
+                try:
+                    model.check()
+                except ValueError as e:
+                    raise ValueError(f"{what}: {e}") from None
+        poses = [("camera_from_projector", self.camera_from_projector), ("camera_from_base", self.camera_from_base)]
+        poses += [("stereo right_from_camera", self.stereo.right_from_camera)] if self.stereo is not None else []
+        for what, pose in poses:
+            _check_rigid(what, pose)
+        if self.stereo is not None:
+            for what, m in (("stereo E", self.stereo.E), ("stereo F", self.stereo.F)):
+                if m is not None and (np.shape(m) != (3, 3) or not np.isfinite(m).all()):
+                    raise ValueError(f"{what} must be a finite 3x3 matrix")
+        for i, plane in enumerate(self.laser_planes):
+            if not (np.isfinite(plane.normal).all() and abs(np.linalg.norm(plane.normal) - 1) < 1e-3
+                    and _is_number(plane.distance_m)):
+                raise ValueError(f"laser plane {i} must have a finite unit normal and distance_m")
+        if self.projector_gamma is not None and not (_is_number(self.projector_gamma) and self.projector_gamma > 0):
+            raise ValueError(f"projector_gamma {self.projector_gamma!r} is not a number > 0")
+        if self.projector_response is not None and (np.ndim(self.projector_response) != 1
+                                                    or not np.isfinite(self.projector_response).all()):
+            raise ValueError("projector_response must be a list of finite numbers")
+        latency = self.projector_latency_frames
+        if latency is not None and (isinstance(latency, bool) or not isinstance(latency, int) or latency < 0):
+            raise ValueError(f"projector_latency_frames {latency!r} is not a whole number >= 0")
+        if not isinstance(self.quality, dict) or not isinstance(self.source, str):
+            raise ValueError("quality must be an object and source a string")
+
     def save(self, path: str | os.PathLike) -> None:
         """Write the calibration as JSON, atomically."""
         write_text_atomic(Path(path), json.dumps(self.to_dict(), indent=2))
@@ -171,8 +218,14 @@ class RigCalibration:
         except (OSError, ValueError) as e:
             raise ScannerError(f"cannot read calibration file {path}: {e}") from None
         try:
-            return cls.from_dict(d)
-        except (KeyError, TypeError, ValueError, IndexError) as e:
+            if not isinstance(d, dict):
+                raise TypeError(f"it holds a JSON {type(d).__name__}, not an object")
+            rig = cls.from_dict(d)
+            rig.check()
+            return rig
+        except ScannerError as e:
+            raise ScannerError(f"calibration file {path}: {e}") from None
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
             raise ScannerError(f"calibration file {path} is incomplete or malformed ({type(e).__name__}: {e}); "
                                f"write it again with 'scanner calibrate ...' or import it with "
                                f"'scanner calibration import'") from None

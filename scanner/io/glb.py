@@ -26,7 +26,7 @@ from calibration import frames
 from calibration.atomic_io import atomic_path
 from calibration.errors import ScannerError
 from scanner import __version__
-from scanner.io.mesh import Mesh
+from scanner.io.mesh import Mesh, file_mesh
 from scanner.io.srgb import linear_to_srgb8, srgb8_to_linear
 
 _MAGIC, _JSON, _BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
@@ -106,6 +106,12 @@ class _Reader:
     def fail(self, what: str) -> ScannerError:
         return ScannerError(f"cannot read glTF {self.path}: {what}")
 
+    def natural(self, value, what: str) -> int:
+        """``value`` if it is a whole number >= 0 (JSON may hold anything)."""
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise self.fail(f"{what} {value!r} is not a whole number >= 0")
+        return value
+
     def accessor(self, index: int) -> np.ndarray:
         a = self.doc["accessors"][index]
         if "sparse" in a:
@@ -117,9 +123,12 @@ class _Reader:
             raise self.fail("its data is in an external file; give the .glb with embedded data")
         dtype = np.dtype(_COMPONENT[a["componentType"]])
         width = _WIDTH[a["type"]]
-        start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
-        stride = view.get("byteStride") or dtype.itemsize * width
-        count = a["count"]
+        start = self.natural(view.get("byteOffset", 0), "byteOffset") + self.natural(a.get("byteOffset", 0),
+                                                                                      "byteOffset")
+        stride = self.natural(view.get("byteStride") or dtype.itemsize * width, "byteStride")
+        count = self.natural(a["count"], "count")
+        if stride < dtype.itemsize * width:
+            raise self.fail(f"accessor {index}'s byteStride {stride} is shorter than one element")
         need = start + stride * max(count - 1, 0) + dtype.itemsize * width
         if count and need > len(self.blob):
             raise self.fail(f"accessor {index} runs past the end of the binary chunk; the file is truncated")
@@ -201,5 +210,5 @@ def read_glb(path: str | os.PathLike) -> Mesh:
         colours = linear_to_srgb8(np.concatenate(cs))
     extras = doc.get("asset", {}).get("extras", {})
     comments = [str(c) for c in extras.get("comments", [])] if isinstance(extras, dict) else []
-    return Mesh(np.concatenate(vs), np.concatenate(ts), normals, comments, colours=colours, unit="m",
+    return file_mesh(path, np.concatenate(vs), np.concatenate(ts), normals, comments, colours=colours, unit="m",
                 unit_recorded=True)

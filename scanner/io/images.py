@@ -46,3 +46,53 @@ def read_8bit(path: Path) -> np.ndarray:
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
     return image
+
+
+#: Deflate packs at most ~1032 bytes into one; a PNG whose header claims more pixels than that is a bomb.
+_DEFLATE_MAX_RATIO = 1100
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_declared_bytes(data: bytes) -> int | None:
+    """The decoded size a PNG's IHDR declares (width x height x 8 bytes at most per pixel), or None."""
+    if data[:8] != _PNG_MAGIC or len(data) < 24 or data[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(data[16:20], "big") * int.from_bytes(data[20:24], "big") * 8
+
+
+def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> np.ndarray:
+    """An image file a user hands in (PNG, TIFF, JPEG, PPM, ...) as uint8 or uint16, grey (H, W) or RGB (H, W, 3).
+
+    The one reader of users' pictures: a missing file, a folder, a file that is not an image or
+    is damaged, a PNG whose header declares more pixels than its size can hold (a decompression
+    bomb), 2-channel or float images are each a :class:`ScannerError` naming the file. An alpha
+    channel is dropped; ``grey`` converts colour to grey (:func:`to_grey`).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScannerError(f"{what} {path} {'is a folder, not a file' if path.is_dir() else 'does not exist'}; "
+                           f"check the path")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ScannerError(f"cannot read {what} {path}: {e.strerror or e}") from None
+    declared = _png_declared_bytes(data)
+    if declared is not None and declared > _DEFLATE_MAX_RATIO * len(data) + 2**20:
+        raise ScannerError(f"{what} {path} is damaged: its PNG header declares {declared // 8} pixels, more than "
+                           f"{len(data)} bytes can hold")
+    try:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    except cv2.error:
+        image = None
+    if image is None or image.size == 0:
+        raise ScannerError(f"{what} {path} is not an image OpenCV can read (PNG, TIFF, JPEG, PPM, PGM, ...) or "
+                           f"is damaged; check the file")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise ScannerError(f"{what} {path} holds {image.dtype} samples; give an 8- or 16-bit image")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[..., 0]
+    if image.ndim == 3:
+        if image.shape[2] not in (3, 4):
+            raise ScannerError(f"{what} {path} has {image.shape[2]} channels; give a grey, RGB or RGBA image")
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+    return to_grey(image) if grey else image

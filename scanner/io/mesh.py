@@ -105,6 +105,22 @@ class Mesh:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
 
+def file_mesh(path: str | os.PathLike, *args, **kwargs) -> Mesh:
+    """A :class:`Mesh` read from ``path``: what the file holds that a mesh cannot be (indices out of
+    range, counts that disagree, coordinates that are not finite numbers) is a :class:`ScannerError`
+    naming the file, not a ValueError."""
+    try:
+        mesh = Mesh(*args, **kwargs)
+    except ValueError as e:
+        raise ScannerError(f"cannot read {path}: {e}; the file is damaged") from None
+    if not np.isfinite(mesh.vertices).all():
+        raise ScannerError(f"cannot read {path}: {int((~np.isfinite(mesh.vertices).all(axis=1)).sum())} vertices "
+                           f"have coordinates that are not finite numbers; the file is damaged")
+    if mesh.normals is not None and not np.isfinite(mesh.normals).all():
+        mesh.normals = None      # derived data: drop unusable normals rather than the mesh
+    return mesh
+
+
 def unit_scale(unit: str) -> float:
     """Metres per ``unit`` (``"m"`` or ``"mm"``); anything else is a :class:`ScannerError`."""
     if unit not in UNITS_M:

@@ -24,7 +24,7 @@ import numpy as np
 from calibration.atomic_io import atomic_path, write_text_atomic
 from calibration.errors import ScannerError
 from scanner import __version__
-from scanner.io.mesh import Mesh, unit_in, unit_scale, units_comment
+from scanner.io.mesh import Mesh, file_mesh, unit_in, unit_scale, units_comment
 
 MATERIAL = "scanner_vertex_colour"
 
@@ -91,6 +91,8 @@ def read_obj(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
             continue
         key = words[0]
         try:
+            if key in ("v", "vn") and len(words) < 4:
+                raise ScannerError(f"cannot read OBJ {path}: line {number} has fewer than three coordinates")
             if key == "v":
                 vertices.append([float(w) for w in words[1:4]])
                 if len(words) >= 7:
@@ -113,20 +115,21 @@ def read_obj(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
         except ValueError:
             raise ScannerError(f"cannot read OBJ {path}: line {number} ({line.strip()[:40]!r}) is not "
                                f"numbers") from None
-    if any(len(v) != 3 for v in vertices):
-        raise ScannerError(f"cannot read OBJ {path}: a 'v' line has fewer than three coordinates")
     v = np.array(vertices, dtype=np.float64).reshape(-1, 3)
+    if not np.isfinite(v).all():
+        raise ScannerError(f"cannot read OBJ {path}: {int((~np.isfinite(v).all(axis=1)).sum())} vertices have "
+                           f"coordinates that are not finite numbers; the file is damaged")
     c = None
-    if colours and len(colours) == len(vertices):
+    if colours and len(colours) == len(vertices) and np.isfinite(colours).all():
         c = np.array(colours, dtype=np.float64)
         c = np.clip(np.rint(c * (255.0 if c.max(initial=0) <= 1.0 else 1.0)), 0, 255).astype(np.uint8)
     n = None
     if normals and len(vn_of_vertex) == len(vertices):
         table = np.array(normals, dtype=np.float64)
         order = np.array([vn_of_vertex[i] for i in range(len(vertices))])
-        if order.min() >= 0 and order.max() < len(table):
+        if order.min() >= 0 and order.max() < len(table) and np.isfinite(table[order]).all():
             n = table[order]
     recorded = unit_in(comments)
     unit = recorded or default_unit
-    return Mesh(v * unit_scale(unit), np.array(triangles, dtype=np.int64).reshape(-1, 3), n, comments,
+    return file_mesh(path, v * unit_scale(unit), np.array(triangles, dtype=np.int64).reshape(-1, 3), n, comments,
                 colours=c, unit=unit, unit_recorded=recorded is not None)

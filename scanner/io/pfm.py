@@ -47,7 +47,16 @@ def read_pfm(path: str | os.PathLike) -> np.ndarray:
     m = _HEADER.match(data[:200])
     if m is None:
         raise ScannerError(f"{path} is not a PFM file (it should start with 'Pf' or 'PF', width, height, scale)")
-    kind, w, h, scale = m.group(1), int(m.group(2)), int(m.group(3)), float(m.group(4))
+    kind, w, h = m.group(1), int(m.group(2)), int(m.group(3))
+    try:
+        scale = float(m.group(4))
+    except ValueError:
+        scale = 0.0
+    if w < 1 or h < 1:
+        raise ScannerError(f"{path}: the PFM header says the image is {w}x{h}; the file is damaged")
+    if not (np.isfinite(scale) and scale != 0):
+        raise ScannerError(f"{path}: the PFM scale {m.group(4).decode(errors='replace')!r} is not a non-zero "
+                           f"number (its sign gives the byte order); the file is damaged")
     channels = 1 if kind == b"Pf" else 3
     count = w * h * channels
     body = data[m.end():]

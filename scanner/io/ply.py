@@ -6,11 +6,13 @@ as ``list uchar int vertex_indices``, and ``comment`` lines in the header
 stating the units and the frame, so a file found on its own still says what
 its numbers mean. The body is built with numpy structured arrays, one
 ``tobytes`` per element, and the file is written atomically. :func:`read_ply`
-reads those files directly and any other PLY through Open3D.
+reads those and any other PLY (ASCII, big-endian, polygons) through
+:mod:`scanner.io.ply_elements`.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +21,10 @@ import numpy as np
 
 from calibration.atomic_io import atomic_path
 from calibration.errors import ScannerError
-from scanner.io.mesh import Mesh, unit_in, unit_scale, units_comment
+from scanner.io.mesh import Mesh, file_mesh, unit_in, unit_scale, units_comment
+from scanner.io.ply_elements import face_triangles, read_ply_elements
+
+log = logging.getLogger(__name__)
 
 UNITS_COMMENT = units_comment("m")
 FRAME_COMMENT = ("frame: turntable (origin on the rotation axis at the platform surface, "
@@ -109,110 +114,53 @@ def write_ply_mesh(path: str | os.PathLike, mesh: Mesh, *, unit: str = "m") -> N
               colours=mesh.colours, unit=unit)
 
 
-_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
-
-
-def _read_header(f) -> tuple[str, list[str], list[tuple[str, int, list[list[str]]]]]:
-    if f.readline().strip() != b"ply":
-        raise ScannerError(f"{f.name} is not a PLY file (no 'ply' magic); check the path")
-    fmt, comments, elements = "", [], []
-    while True:
-        line = f.readline()
-        if not line:
-            raise ScannerError(f"{f.name}: PLY header has no end_header; the file is truncated")
-        words = line.decode("ascii", errors="replace").split()
-        if not words:
-            continue
-        if words[0] == "format":
-            fmt = words[1]
-        elif words[0] == "comment":
-            comments.append(line.decode("ascii", errors="replace").rstrip("\r\n")[len("comment "):])
-        elif words[0] == "element":
-            elements.append((words[1], int(words[2]), []))
-        elif words[0] == "property":
-            elements[-1][2].append(words[1:])
-        elif words[0] == "end_header":
-            return fmt, comments, elements
-
-
-def _read_fast(path: Path) -> PlyMesh | None:
-    """Binary little-endian files with fixed-size triangle lists (what write_ply writes), else None."""
-    with open(path, "rb") as f:
-        fmt, comments, elements = _read_header(f)
-        if fmt != "binary_little_endian":
-            return None
-        arrays = {}
-        for name, count, props in elements:
-            dtype = []
-            for p in props:
-                if p[0] == "list":
-                    if name != "face":
-                        return None
-                    dtype += [("count", "<" + _PLY_TYPES[p[1]]), ("index", "<" + _PLY_TYPES[p[2]], (3,))]
-                else:
-                    dtype.append((p[1], "<" + _PLY_TYPES[p[0]]))
-            dt = np.dtype(dtype)
-            raw = f.read(dt.itemsize * count)
-            if len(raw) != dt.itemsize * count:
-                return None  # polygons, or truncated: let Open3D judge
-            data = np.frombuffer(raw, dtype=dt, count=count)
-            if name == "face" and count and not (data["count"] == 3).all():
-                return None
-            arrays[name] = data
-        if f.read(1):
-            return None  # bytes left over: the layout was not what we assumed
-    vert = arrays.get("vertex")
-    if vert is None:
+def _colours(vertex, path: Path) -> np.ndarray | None:
+    """8-bit sRGB of ``red, green, blue`` (uchar as they are, ushort's top byte, floats in [0, 1])."""
+    if not {"red", "green", "blue"} <= set(vertex.data):
         return None
-    v = np.stack([vert["x"], vert["y"], vert["z"]], axis=1).astype(np.float64)
-    names = vert.dtype.names
-    n = (np.stack([vert["nx"], vert["ny"], vert["nz"]], axis=1).astype(np.float64)
-         if {"nx", "ny", "nz"} <= set(names) else None)
-    c = None
-    if {"red", "green", "blue"} <= set(names):
-        c = np.stack([vert["red"], vert["green"], vert["blue"]], axis=1)
-        if c.dtype != np.uint8:
-            return None     # 16-bit or float colours: let Open3D convert them
-    face = arrays.get("face")
-    t = face["index"].astype(np.int64) if face is not None else np.zeros((0, 3), dtype=np.int64)
-    return Mesh(v, t, n, comments, colours=c)
+    c = np.stack([vertex.data[k] for k in ("red", "green", "blue")], axis=1)
+    if c.dtype == np.uint8:
+        return c
+    if c.dtype.kind == "f":
+        if not np.isfinite(c).all():
+            raise ScannerError(f"{path}: vertex colours that are not finite numbers; fix or remove them")
+        c = c * 255.0 if c.max(initial=0) <= 1.0 else c
+    elif c.dtype.itemsize == 2:
+        c = c.astype(np.int64) >> 8
+    return np.clip(np.rint(c), 0, 255).astype(np.uint8)
 
 
 def read_ply(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
-    """Read a triangle mesh from a PLY file, in metres.
+    """Read a triangle mesh from a PLY file (ASCII or binary; polygons split into fans), in metres.
 
-    Files in the layout :func:`write_ply` produces (binary little-endian,
-    triangle faces) are parsed directly; any other PLY (ASCII, big-endian,
-    polygons) is read with Open3D, which triangulates it. A ``units:`` comment
-    (metres or millimetres) is honoured; without one, ``default_unit`` is assumed.
+    A ``units:`` comment (metres or millimetres) is honoured; without one, ``default_unit`` is assumed.
+    Parsing is :func:`scanner.io.ply_elements.read_ply_elements` (Open3D's reader crashes the process
+    on some damaged files, so it is not used for files a user hands in).
+
+    Raises
+    ------
+    ScannerError
+        Not a PLY file, damaged or truncated, no vertices, coordinates or normals that are not
+        finite numbers, or faces referring to vertices that do not exist.
     """
     path = Path(path)
-    try:
-        mesh = _read_fast(path)
-    except (OSError, ValueError, KeyError, IndexError, UnicodeDecodeError) as e:
-        raise ScannerError(f"cannot read PLY {path}: {e}; check the file") from None
-    if mesh is None:
-        mesh = _read_open3d(path)
+    ply = read_ply_elements(path)
+    vertex = ply.elements.get("vertex")
+    if vertex is None or not {"x", "y", "z"} <= set(vertex.data):
+        raise ScannerError(f"cannot read PLY {path}: it has no vertex element with x, y, z; check the file")
+    v = np.stack([vertex.data[k] for k in "xyz"], axis=1).astype(np.float64)
+    if not np.isfinite(v).all():
+        raise ScannerError(f"cannot read PLY {path}: {int((~np.isfinite(v).all(axis=1)).sum())} vertices have "
+                           f"coordinates that are not finite numbers; the file is damaged")
+    n = None
+    if {"nx", "ny", "nz"} <= set(vertex.data):
+        n = np.stack([vertex.data[k] for k in ("nx", "ny", "nz")], axis=1).astype(np.float64)
+        if not np.isfinite(n).all():
+            n = None            # normals are derived data: drop unusable ones rather than the mesh
+            log.warning("%s: non-finite vertex normals ignored", path)
+    mesh = file_mesh(path, v, face_triangles(ply, path), n, list(ply.comments), colours=_colours(vertex, path))
     unit = unit_in(mesh.comments)
     mesh.unit, mesh.unit_recorded = (unit, True) if unit else (default_unit, False)
     if mesh.unit != "m":
         mesh.vertices = mesh.vertices * unit_scale(mesh.unit)
     return mesh
-
-
-def _read_open3d(path: Path) -> Mesh:
-    import open3d as o3d
-
-    with open(path, "rb") as f:
-        _, comments, _ = _read_header(f)
-    legacy = o3d.io.read_triangle_mesh(str(path))
-    v = np.asarray(legacy.vertices, dtype=np.float64)
-    if len(v) == 0:
-        raise ScannerError(f"cannot read PLY {path}: no vertices found; check the file")
-    n = np.asarray(legacy.vertex_normals, dtype=np.float64) if legacy.has_vertex_normals() else None
-    c = None
-    if legacy.has_vertex_colors():
-        c = np.clip(np.rint(np.asarray(legacy.vertex_colors) * 255.0), 0, 255).astype(np.uint8)
-    return Mesh(v, np.asarray(legacy.triangles, dtype=np.int64), n, comments, colours=c)

@@ -49,12 +49,20 @@ class PlyProperty:
 
 @dataclass(eq=False)
 class PlyElement:
-    """An element's data: scalar properties as (N,) arrays, list properties as lists of arrays."""
+    """An element's data: scalar properties as (N,) arrays, list properties as lists of arrays (or an
+    (N, n) array when every entry of a binary file's list has the same length n)."""
 
     name: str
     count: int
     properties: list[PlyProperty]
     data: dict[str, np.ndarray | list[np.ndarray]] = field(default_factory=dict)
+
+    def list_data(self, names: tuple[str, ...] = ("vertex_indices", "vertex_index")):
+        """The first list property among ``names`` (else the first list property), or None: a list of
+        arrays, or an (N, n) array when every entry has n values."""
+        lists = [p.name for p in self.properties if p.is_list]
+        name = next((n for n in names if n in lists), lists[0] if lists else None)
+        return None if name is None else self.data.get(name)
 
 
 @dataclass(eq=False)
@@ -144,7 +152,7 @@ def _read_ascii(body: bytes, ply: PlyFile, path: Path) -> None:
                                    f"{el.count * len(el.properties)}")
             table = tokens.reshape(el.count, len(el.properties))
             for k, p in enumerate(el.properties):
-                el.data[p.name] = table[:, k].astype(_TYPES[p.value_type])
+                el.data[p.name] = _cast(table[:, k], p, el, path)
             continue
         columns: dict[str, list] = {p.name: [] for p in el.properties}
         try:
@@ -154,8 +162,8 @@ def _read_ascii(body: bytes, ply: PlyFile, path: Path) -> None:
                 for p in el.properties:
                     if p.is_list:
                         n = int(tok[i])
-                        columns[p.name].append(np.array(tok[i + 1:i + 1 + n], dtype=np.float64)
-                                               .astype(_TYPES[p.value_type]))
+                        columns[p.name].append(_cast(np.array(tok[i + 1:i + 1 + n], dtype=np.float64),
+                                                     p, el, path))
                         i += 1 + n
                     else:
                         columns[p.name].append(float(tok[i]))
@@ -165,7 +173,21 @@ def _read_ascii(body: bytes, ply: PlyFile, path: Path) -> None:
         except (ValueError, IndexError) as e:
             raise ScannerError(f"{path}: element {el.name}: {e}") from None
         for p in el.properties:
-            el.data[p.name] = columns[p.name] if p.is_list else np.array(columns[p.name], dtype=_TYPES[p.value_type])
+            el.data[p.name] = columns[p.name] if p.is_list else _cast(np.array(columns[p.name]), p, el, path)
+
+
+def _cast(values: np.ndarray, p: PlyProperty, el: PlyElement, path: Path) -> np.ndarray:
+    """ASCII values (float64) as the property's type; a non-integral or out-of-range integer is an error."""
+    dtype = np.dtype(_TYPES[p.value_type])
+    if dtype.kind in "iu" and values.size:
+        info = np.iinfo(dtype)
+        if not (np.isfinite(values).all() and (values == np.round(values)).all()
+                and values.min() >= info.min and values.max() <= info.max):
+            raise ScannerError(f"{path}: element {el.name}'s {p.name} holds a value that is not a "
+                               f"{p.value_type}; the file is damaged")
+    elif dtype == np.float32 and values.size and (np.abs(values[np.isfinite(values)]) > 3.4e38).any():
+        raise ScannerError(f"{path}: element {el.name}'s {p.name} holds a value too large for a float")
+    return values.astype(dtype)
 
 
 def _read_binary(body: bytes, ply: PlyFile, path: Path) -> None:
@@ -181,6 +203,10 @@ def _read_binary(body: bytes, ply: PlyFile, path: Path) -> None:
             for p in el.properties:
                 el.data[p.name] = table[p.name].astype(_TYPES[p.value_type])
             pos += size
+            continue
+        fixed = _fixed_layout(body, pos, el, order, path)
+        if fixed is not None:
+            pos = fixed
             continue
         columns: dict[str, list] = {p.name: [] for p in el.properties}
         codes = [(p, order + np.dtype(_TYPES[p.count_type]).char if p.is_list else None,
@@ -202,6 +228,68 @@ def _read_binary(body: bytes, ply: PlyFile, path: Path) -> None:
             raise ScannerError(f"{path}: element {el.name} is truncated") from None
         for p in el.properties:
             el.data[p.name] = columns[p.name] if p.is_list else np.array(columns[p.name], dtype=_TYPES[p.value_type])
+
+
+def _fixed_layout(body: bytes, pos: int, el: PlyElement, order: str, path: Path) -> int | None:
+    """Read a binary element whose lists all have the length of its first entry's (every triangle
+    mesh's faces) with one structured dtype; the position after it, or None if the lengths vary."""
+    dtype, at = [], pos
+    for p in el.properties:
+        if p.is_list:
+            count_dt = np.dtype(order + _TYPES[p.count_type])
+            if at + count_dt.itemsize > len(body):
+                raise ScannerError(f"{path}: element {el.name} is truncated")
+            n = int(np.frombuffer(body, count_dt, count=1, offset=at)[0])
+            if n < 0:
+                raise ScannerError(f"{path}: element {el.name} has a list of {n} entries")
+            dtype += [(f"{p.name}__count", count_dt), (p.name, order + _TYPES[p.value_type], (n,))]
+            at += count_dt.itemsize + n * np.dtype(_TYPES[p.value_type]).itemsize
+        else:
+            dtype.append((p.name, order + _TYPES[p.value_type]))
+            at += np.dtype(_TYPES[p.value_type]).itemsize
+    dt = np.dtype(dtype)
+    if el.count and dt.itemsize == 0:
+        raise ScannerError(f"{path}: element {el.name} has entries of no bytes")
+    if pos + dt.itemsize * el.count > len(body):
+        if el.count * max(dt.itemsize, 1) > len(body):   # a count no file of this size can hold
+            raise ScannerError(f"{path}: element {el.name} declares {el.count} entries, more than the "
+                               f"{len(body)} bytes after the header can hold; the file is damaged or truncated")
+        return None                                         # lists of varying lengths, or truncated
+    table = np.frombuffer(body, dtype=dt, count=el.count, offset=pos)
+    lists = [p for p in el.properties if p.is_list]
+    if any((table[f"{p.name}__count"] != table.dtype[p.name].shape[0]).any() for p in lists):
+        return None
+    for p in el.properties:
+        el.data[p.name] = table[p.name].astype(_TYPES[p.value_type])   # lists: an (N, n) array
+    return pos + dt.itemsize * el.count
+
+
+def face_triangles(ply: PlyFile, path: Path) -> np.ndarray:
+    """(T, 3) int64 triangles of the ``face`` element's vertex lists (polygons split into fans), checked
+    against the vertex count; empty if there are no faces."""
+    faces = ply.elements.get("face")
+    vertex = ply.elements.get("vertex")
+    n_vertices = 0 if vertex is None else vertex.count
+    lists = None if faces is None else faces.list_data()
+    if lists is None or len(lists) == 0:
+        return np.zeros((0, 3), np.int64)
+    if isinstance(lists, np.ndarray):               # every face has the same number of corners
+        lengths = {lists.shape[1]}
+    else:
+        lengths = {len(f) for f in lists}
+    if min(lengths) < 3:
+        raise ScannerError(f"{path}: a face has {min(lengths)} corners; faces need at least 3")
+    if isinstance(lists, np.ndarray):
+        corners = lists.astype(np.int64)
+        k = np.arange(1, corners.shape[1] - 1)
+        tris = np.stack([np.repeat(corners[:, 0], len(k)), corners[:, k].ravel(), corners[:, k + 1].ravel()], 1)
+    else:
+        tris = np.array([(f[0], f[k], f[k + 1]) for f in lists for k in range(1, len(f) - 1)],
+                        dtype=np.int64).reshape(-1, 3)
+    if tris.size and (tris.min() < 0 or tris.max() >= n_vertices):
+        raise ScannerError(f"{path}: a face refers to vertex {int(tris.max() if tris.max() >= n_vertices else tris.min())}"
+                           f", but there are {n_vertices} vertices; the file is damaged")
+    return tris
 
 
 def read_ply_elements(path: str | os.PathLike) -> PlyFile:

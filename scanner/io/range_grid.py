@@ -76,7 +76,7 @@ def range_grid_from_ply(ply: PlyFile, path: Path) -> RangeGrid:
     if grid_el.count != rows * cols:
         raise ScannerError(f"{path}: range_grid has {grid_el.count} entries but num_cols x num_rows is "
                            f"{cols} x {rows} = {rows * cols}")
-    lists = next((v for v in grid_el.data.values() if isinstance(v, list)), None)
+    lists = grid_el.list_data(())
     if lists is None:
         raise ScannerError(f"{path}: range_grid has no list of vertex indices")
     xyz = np.stack([vertex.data[k] for k in "xyz"], axis=1).astype(np.float64)

@@ -28,6 +28,8 @@ from calibration.errors import ScannerError
 def pose_from_conf(values: list[float]) -> np.ndarray:
     """``world_from_scan`` (4, 4) of one line's ``tx ty tz qx qy qz qw``."""
     t, q = np.asarray(values[:3], float), np.asarray(values[3:7], float)
+    if not np.isfinite(t).all():
+        raise ValueError(f"a translation that is not finite: {list(t)}")
     if not np.isfinite(q).all() or np.linalg.norm(q) < 1e-9:
         raise ValueError(f"not a rotation quaternion: {list(q)}")
     out = np.eye(4)
@@ -52,7 +54,7 @@ def read_conf(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
         raise ScannerError(f"cannot read {path}: {e}") from None
     poses: dict[str, np.ndarray] = {}

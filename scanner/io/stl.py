@@ -18,7 +18,7 @@ import numpy as np
 from calibration.atomic_io import atomic_path
 from calibration.errors import ScannerError
 from scanner import __version__
-from scanner.io.mesh import Mesh, unit_in, unit_scale, units_comment
+from scanner.io.mesh import Mesh, file_mesh, unit_in, unit_scale, units_comment
 
 _HEADER_BYTES = 80
 _FACET = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
@@ -89,5 +89,5 @@ def read_stl(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
     unit = recorded or default_unit
     vertices, triangles = _weld(corners)
     comments = [header.strip()] if header.strip() else []
-    return Mesh(vertices * unit_scale(unit), triangles, comments=comments, unit=unit,
+    return file_mesh(path, vertices * unit_scale(unit), triangles, comments=comments, unit=unit,
                 unit_recorded=recorded is not None)

@@ -18,6 +18,7 @@ reconstruction time (``scanner reconstruct --method-option NAME=VALUE``).
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from abc import ABC, abstractmethod
@@ -79,6 +80,10 @@ class Station:
             raise ValueError(f"station {self.index}: frame names are not unique: {names}")
 
 
+#: The most stations a scan plan may have (0.01 degree steps): more is a typo, not a scan.
+MAX_VIEWS = 36_000
+
+
 @dataclass(frozen=True)
 class ScanPlan:
     """Where the turntable stops and at which exposures the frames are taken.
@@ -97,14 +102,18 @@ class ScanPlan:
     def __post_init__(self) -> None:
         if not self.angles_deg:
             raise ValueError("a scan plan needs at least one turntable angle")
-        if any(not e > 0 for e in self.exposures_s):
+        if any(not (e > 0 and math.isfinite(e)) for e in self.exposures_s):
             raise ValueError(f"exposures must be positive, got {list(self.exposures_s)}")
+        if not all(math.isfinite(a) for a in self.angles_deg):
+            raise ValueError(f"turntable angles must be finite numbers, got {list(self.angles_deg)[:8]}")
+        if len(self.angles_deg) > MAX_VIEWS:
+            raise ValueError(f"{len(self.angles_deg)} turntable angles are more than {MAX_VIEWS}")
 
     @classmethod
     def evenly(cls, views: int, *, start_deg: float = 0.0, exposures_s: Sequence[float] = ()) -> ScanPlan:
-        """``views`` angles evenly spaced over one revolution."""
-        if views < 1:
-            raise ValueError(f"views must be at least 1, got {views}")
+        """``views`` angles evenly spaced over one revolution (1 to :data:`MAX_VIEWS`)."""
+        if not 1 <= views <= MAX_VIEWS:
+            raise ValueError(f"views must be in 1..{MAX_VIEWS}, got {views}")
         return cls(tuple(start_deg + 360.0 * i / views for i in range(views)), tuple(exposures_s))
 
     def to_dict(self) -> dict:
@@ -260,12 +269,19 @@ def _convert(value: Any, hint: Any, *, name: str, what: str) -> Any:
                 if value.lower() in ("0", "false", "no", "off"):
                     return False
                 raise ValueError(value)
-            return bool(value)
+            if isinstance(value, bool) or value in (0, 1):
+                return bool(value)
+            raise ValueError(value)
         if hint in (int, float, str):
             if hint is int and isinstance(value, float) and not value.is_integer():
                 raise ValueError(value)
-            return hint(value)
-    except ValueError:
+            if hint is str and not isinstance(value, (str, int, float)):
+                raise ValueError(value)
+            converted = hint(value)
+            if hint is float and not math.isfinite(converted):
+                raise ValueError(value)
+            return converted
+    except (ValueError, TypeError, OverflowError):
         raise ScannerError(f"option {name}={value!r} of {what} is not a valid "
                            f"{getattr(hint, '__name__', hint)}") from None
     return value

@@ -84,6 +84,16 @@ class StationRecord:
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1)
 
+    def check(self) -> None:
+        """Raise ValueError if a field holds what no capture writes (names that are not plain file names, ...)."""
+        for f in self.frames:
+            if not (isinstance(f.file, str) and f.file and Path(f.file).name == f.file and f.file not in (".", "..")):
+                raise ValueError(f"frame file {f.file!r} is not a file name in the station's folder")
+            if not isinstance(f.name, str) or not isinstance(f.sha256, str):
+                raise ValueError(f"frame {f.name!r}: name and sha256 must be strings")
+        if not isinstance(self.run, str) or not np.isfinite([self.target_deg, self.angle_deg]).all():
+            raise ValueError("run must be a string and the angles finite numbers")
+
     @classmethod
     def from_dict(cls, d: dict) -> StationRecord:
         frames = tuple(FrameRecord(**{**f, "lasers": tuple(f["lasers"]), "shape": tuple(f["shape"])})
@@ -115,6 +125,30 @@ class Manifest:
     working_radius_m: float
     working_height_m: float
     turntable_repeatability_deg: float | None = None
+
+    def check(self) -> None:
+        """Raise ValueError (or ScannerError) if the manifest holds what no capture writes."""
+        if not all(isinstance(v, dict) for v in (self.software, self.devices, self.method_options)):
+            raise ValueError("software, devices and method_options must be objects")
+        if not all(isinstance(v, str) for v in (self.created, self.rig_file, self.rig_text, self.method,
+                                                 self.calibration_sha256)):
+            raise ValueError("created, rig_file, rig_text, method and calibration_sha256 must be strings")
+        sizes = [self.camera_size] + ([self.projector_size] if self.projector_size is not None else [])
+        if any(not 1 <= v <= 1_000_000 for size in sizes for v in size):
+            raise ValueError(f"image sizes must be positive, got {sizes}")
+        numbers = [self.working_radius_m, self.working_height_m]
+        if not (np.isfinite(numbers).all() and min(numbers) > 0):
+            raise ValueError("working_radius_m and working_height_m must be positive numbers")
+        if [s.index for s in self.stations] != list(range(len(self.stations))) or not self.stations:
+            raise ValueError("stations must be numbered 0, 1, 2, ... in order")
+        for s in self.stations:
+            if not np.isfinite(s.angle_deg):
+                raise ValueError(f"station {s.index} has an angle that is not finite")
+            for f in s.frames:
+                if not isinstance(f.name, str) or not isinstance(f.pattern, (str, type(None))):
+                    raise ValueError(f"station {s.index}: frame names and patterns must be strings")
+        from scanner.methods import method_class
+        method_class(self.method).with_options(dict(self.method_options))   # unknown methods or options
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -170,10 +204,16 @@ class Session:
             raise ScannerError(f"{self.path} is not a scan session (no {MANIFEST}); start one with "
                                f"'scanner scan --rig RIG.toml --out {self.path}'")
         try:
-            self.manifest = Manifest.from_dict(json.loads(manifest.read_text()))
-        except (ValueError, KeyError, TypeError) as e:
-            raise ScannerError(f"{manifest} is damaged ({e}); the frames are still there, but the session "
-                               f"cannot be used without it") from None
+            d = json.loads(manifest.read_text(encoding="utf-8"))
+            if not isinstance(d, dict):
+                raise TypeError(f"it holds a JSON {type(d).__name__}, not an object")
+            self.manifest = Manifest.from_dict(d)
+            self.manifest.check()
+        except ScannerError as e:
+            raise ScannerError(f"{manifest}: {e}") from None
+        except (ValueError, KeyError, TypeError, AttributeError, IndexError, OverflowError) as e:
+            raise ScannerError(f"{manifest} is damaged ({type(e).__name__}: {e}); the frames are still there, but "
+                               f"the session cannot be used without it") from None
         cal = self.path / "calibration.json"
         if file_sha256(cal) != self.manifest.calibration_sha256:
             raise ScannerError(f"{cal} is missing or was changed since the scan; restore it (the rig's "
@@ -219,10 +259,12 @@ class Session:
     def read_record(self, index: int) -> StationRecord | None:
         """The station's record if it parses, else None (not checked against the files)."""
         try:
-            return StationRecord.from_dict(json.loads(self.record_path(index).read_text()))
+            record = StationRecord.from_dict(json.loads(self.record_path(index).read_text(encoding="utf-8")))
+            record.check()
+            return record
         except FileNotFoundError:
             return None
-        except (ValueError, KeyError, TypeError) as e:
+        except (ValueError, KeyError, TypeError, AttributeError, IndexError, OverflowError) as e:
             log.warning("station %d: unreadable record (%s); it will be captured again", index, e)
             return None
 
@@ -292,7 +334,14 @@ class Session:
                 raise ScannerError(f"frame {path} is missing or does not match its checksum; recapture the "
                                    f"station: delete {folder / 'station.json'} and run "
                                    f"'scanner scan --resume {self.path}'")
-            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+            try:
+                img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+            except cv2.error:
+                img = None
+            if img is None or img.size == 0 or img.dtype not in (np.uint8, np.uint16):
+                raise ScannerError(f"frame {path} matches its checksum but is not a readable 8- or 16-bit image; "
+                                   f"recapture the station: delete {folder / 'station.json'} and run "
+                                   f"'scanner scan --resume {self.path}'")
             if img.ndim == 3:
                 img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
             return img

@@ -142,11 +142,27 @@ def load_rig_file(path: str | Path) -> RigFile:
         text = path.read_text()
     except FileNotFoundError:
         raise ScannerError(f"rig file {path} does not exist; see examples/*.toml for rig files") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScannerError(f"cannot read rig file {path} ({e}); it must be a UTF-8 TOML text file") from None
     return parse_rig_file(text, path=path.resolve())
 
 
 def parse_rig_file(text: str, *, path: Path) -> RigFile:
-    """Parse rig-file ``text``; relative paths are relative to ``path``'s folder."""
+    """Parse rig-file ``text``; relative paths are relative to ``path``'s folder.
+
+    Every problem is a :class:`ScannerError` that names the file.
+    """
+    try:
+        return _parse_rig_file(text, path=path)
+    except ScannerError as e:
+        if path.name in str(e):
+            raise
+        raise ScannerError(f"{path.name}: {e}") from None
+    except (TypeError, ValueError, OverflowError) as e:      # a value of a type no section expects
+        raise ScannerError(f"{path.name}: {type(e).__name__}: {e}; see examples/*.toml for rig files") from None
+
+
+def _parse_rig_file(text: str, *, path: Path) -> RigFile:
     where = path.name
     try:
         data = tomllib.loads(text)
@@ -194,7 +210,7 @@ def _device(role: str, table: Any, where: str) -> DeviceSpec:
         raise ScannerError(f"{role} in {where} must be a table: [{role}] with backend = ...")
     backends = BACKENDS[role]
     backend = table.get("backend")
-    if backend not in backends:
+    if not isinstance(backend, str) or backend not in backends:
         raise ScannerError(f"[{role}] of {where}: backend {backend!r} is not one of {', '.join(backends)}")
     settings = {k: v for k, v in table.items() if k != "backend"}
     target = backends[backend]
