@@ -2,7 +2,8 @@
 
 Errors a user can fix (:class:`calibration.ScannerError`, bad options) are
 printed as one line, ``scanner: error: ...``, with exit status 2; an interrupt
-exits with 130 and says how to resume. Everything below this module logs
+exits with 130 and says how to resume; anything else is a bug: one line,
+``scanner: internal error: ...``, exit status 3, and the traceback only with ``-v``. Everything below this module logs
 instead of printing. Each subcommand lives in its own module of
 :mod:`scanner.commands`, listed in ``COMMANDS``.
 """
@@ -13,6 +14,7 @@ import argparse
 import importlib
 import logging
 import sys
+import traceback
 
 from calibration.errors import ScannerError
 
@@ -50,6 +52,12 @@ def _setup_logging(verbosity: int) -> None:
     # Log lines, and warnings turned into log lines, are written above any progress bar, never into it.
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=BarSafeStream())
     logging.captureWarnings(True)
+    try:        # OpenCV's own log lines (e.g. about a damaged image) would be lines beside our one-line error
+        import cv2
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR if verbosity < 2
+                                      else cv2.utils.logging.LOG_LEVEL_INFO)
+    except (ImportError, AttributeError):
+        pass
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,11 +67,26 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(commands[args.command].run(args) or 0)
     except ScannerError as e:
-        print(f"scanner: error: {e}", file=sys.stderr)
+        print(f"scanner: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("scanner: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    except MemoryError:
+        print("scanner: error: out of memory; use smaller inputs or options (e.g. a lower resolution), "
+              "or a machine with more memory", file=sys.stderr)
+        return 3
+    except Exception as e:          # a bug, not the user's doing: one line, the traceback only on request
+        if args.verbose:
+            traceback.print_exc()
+        print(f"scanner: internal error: {type(e).__name__}: {_one_line(e)} (a bug in scanner; run again with "
+              f"'scanner -v {args.command} ...' for the traceback and report it)", file=sys.stderr)
+        return 3
+
+
+def _one_line(error: BaseException) -> str:
+    """The error's message on one line (a message of several lines would read as several errors)."""
+    return " ".join(str(error).split()) or type(error).__name__
 
 
 if __name__ == "__main__":

@@ -43,16 +43,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _read(path: Path):
-    import cv2
+    from scanner.io.images import read_image
 
-    if not path.is_file():
-        raise ScannerError(f"{path} does not exist")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ScannerError(f"{path} is not an image OpenCV can read (PNG, PPM, PGM, TIFF, JPEG, ...)")
-    if image.ndim == 3:
-        image = cv2.cvtColor(image[..., :3], cv2.COLOR_BGR2RGB)
-    return image
+    return read_image(path)
 
 
 def _options(method: str, items: list[str]):

@@ -102,10 +102,11 @@ def live_view(args: argparse.Namespace, folder: Path):
 
 
 def run(args: argparse.Namespace) -> int:
-    from scanner.web.content import target_for
+    from scanner.web.content import check_viewable, target_for
     from scanner.web.server import ViewerServer
 
     target = target_for(args.path)
+    check_viewable(target)
     with ViewerServer(target, port=args.port) as server:
         _announce(server.url, f"viewing {args.path}", browser=not args.no_browser)
         _wait_for_ctrl_c()

@@ -178,7 +178,7 @@ def view_of_mesh(vertices: np.ndarray, triangles: np.ndarray, *, pixel_m: float,
     hit = scene.cast_rays(o3d.core.Tensor(query))
     depth = hit["t_hit"].numpy()            # along the (x/z, y/z, 1) ray: its length in z is 1
     known = np.isfinite(depth)
-    points = np.where(known[..., None], rays * depth[..., None], np.nan).astype(np.float32)
+    points = np.where(known[..., None], rays * np.where(known, depth, 0)[..., None], np.nan).astype(np.float32)
     normals, defined, incidence = grid_normals(points, known, max_jump_ratio=0.05)
     valid = known & defined
     confidence = incidence

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import zlib
 from pathlib import Path
 
 import cv2
@@ -60,6 +61,58 @@ def _png_declared_bytes(data: bytes) -> int | None:
     return int.from_bytes(data[16:20], "big") * int.from_bytes(data[20:24], "big") * 8
 
 
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
+
+
+def png_problem(data: bytes, *, decompress: bool = True) -> str | None:
+    """What is wrong with a PNG file's structure (chunk checksums, the compressed data, a row's filter),
+    or None; checked here because libpng, inside OpenCV, prints its complaints about a damaged file
+    straight to the process's stderr (an extra line under the command line's one-line error).
+
+    The chunk checksums cost ~1 ms a megabyte; ``decompress`` (about half a decode's time) also
+    inflates the data and checks its length and row filters.
+    """
+    if data[:8] != _PNG_MAGIC:
+        return None
+    pos, idat, header = 8, [], None
+    while pos + 12 <= len(data):
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        body = data[pos + 8:pos + 8 + length]
+        if len(body) != length or pos + 12 + length > len(data):
+            return f"its {kind.decode('latin-1')!r} chunk is cut short"
+        if zlib.crc32(kind + body) != int.from_bytes(data[pos + 8 + length:pos + 12 + length], "big"):
+            return f"its {kind.decode('latin-1')!r} chunk fails its checksum"
+        if kind == b"IHDR":
+            header = body
+        elif kind == b"IDAT":
+            idat.append(body)
+        elif kind == b"IEND":
+            break
+        pos += 12 + length
+    else:
+        return "it ends before its IEND chunk"
+    if header is None or len(header) != 13 or not idat:
+        return "it has no image header or no image data"
+    if not decompress:
+        return None
+    width, height = int.from_bytes(header[:4], "big"), int.from_bytes(header[4:8], "big")
+    depth, colour, interlace = header[8], header[9], header[12]
+    if colour not in _PNG_CHANNELS or depth not in (1, 2, 4, 8, 16) or width == 0 or height == 0:
+        return "its header is not one of a PNG image"
+    try:
+        raw = zlib.decompress(b"".join(idat))
+    except zlib.error as e:
+        return f"its compressed image data is damaged ({e})"
+    if interlace == 0:
+        row = (width * _PNG_CHANNELS[colour] * depth + 7) // 8 + 1
+        if len(raw) != row * height:
+            return f"it holds {len(raw)} bytes of image data, not the {row * height} its header says"
+        if np.frombuffer(raw, np.uint8)[::row].max(initial=0) > 4:
+            return "a row has an unknown filter"
+    return None
+
+
 def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> np.ndarray:
     """An image file a user hands in (PNG, TIFF, JPEG, PPM, ...) as uint8 or uint16, grey (H, W) or RGB (H, W, 3).
 
@@ -80,6 +133,9 @@ def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> 
     if declared is not None and declared > _DEFLATE_MAX_RATIO * len(data) + 2**20:
         raise ScannerError(f"{what} {path} is damaged: its PNG header declares {declared // 8} pixels, more than "
                            f"{len(data)} bytes can hold")
+    problem = png_problem(data)
+    if problem:
+        raise ScannerError(f"{what} {path} is a damaged PNG file: {problem}; check the file")
     try:
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     except cv2.error:

@@ -22,7 +22,6 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from calibration.atomic_io import write_text_atomic
@@ -40,7 +39,7 @@ from calibration.laser_planes import (
 from calibration.rig_calibration import RigCalibration
 from drivers.rig import Rig
 from scanner.decoding.laser_stripe import StripeOptions, find_stripe, laser_signal
-from scanner.io.images import to_grey, write_png
+from scanner.io.images import read_image, to_grey, write_png
 from scanner.progress.events import iterate
 
 log = logging.getLogger(__name__)
@@ -118,10 +117,7 @@ def fit_views(camera: CameraModel, views: list[LaserView], laser: int, *,
 
 
 def _read(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise ScannerError(f"cannot read image {path}; check the file")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 else img
+    return read_image(path)
 
 
 def calibrate_laser_images(paths: list[Path], camera: CameraModel, *, off_paths: list[Path] | None = None,

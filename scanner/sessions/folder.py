@@ -38,7 +38,7 @@ import numpy as np
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
-from scanner.io.images import to_grey
+from scanner.io.images import png_problem, to_grey
 from scanner.io.removed_frames import MARKER as REMOVED_MARKER
 from scanner.io.removed_frames import removed_frames, removed_message
 from scanner.methods.base import FrameSpec, ScanPlan, Station, StationFrames
@@ -334,10 +334,12 @@ class Session:
                 raise ScannerError(f"frame {path} is missing or does not match its checksum; recapture the "
                                    f"station: delete {folder / 'station.json'} and run "
                                    f"'scanner scan --resume {self.path}'")
-            try:
-                img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-            except cv2.error:
-                img = None
+            img = None
+            if data and png_problem(data, decompress=False) is None:   # CRCs: ~1 ms a frame
+                try:
+                    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+                except cv2.error:
+                    pass
             if img is None or img.size == 0 or img.dtype not in (np.uint8, np.uint16):
                 raise ScannerError(f"frame {path} matches its checksum but is not a readable 8- or 16-bit image; "
                                    f"recapture the station: delete {folder / 'station.json'} and run "

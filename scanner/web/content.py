@@ -67,6 +67,32 @@ def target_for(path: str | Path, *, live: bool = False) -> Target:
     return Target(kind, path.resolve())
 
 
+def check_viewable(target: Target) -> None:
+    """Refuse, before serving, what the page could not show: a damaged mesh file (read in full with
+    :func:`scanner.io.mesh.read_mesh`), a session whose manifest or calibration is damaged
+    (:class:`scanner.sessions.folder.Session`), or a demo folder whose ``demo.json`` is not a JSON
+    object. A :class:`ScannerError` naming the file. (A frame that cannot be shown is left out of
+    the page; the viewer shows what there is.)"""
+    from scanner.io.mesh import read_mesh
+
+    if target.kind == "mesh":
+        read_mesh(target.root / next(iter(target.allowed or ())))
+        return
+    if target.kind == "session":
+        from scanner.sessions.folder import Session
+        Session(target.root)            # the manifest and the calibration, checked as reconstruction does
+    for name in ("session.json", "demo.json"):
+        path = target.root / name
+        if path.is_file():
+            try:
+                value = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as e:
+                raise ScannerError(f"{path} is damaged ({e}); the viewer cannot describe the folder") from None
+            if not isinstance(value, dict) or (name == "session.json" and not isinstance(value.get("stations"), list)):
+                raise ScannerError(f"{path} is damaged (not the object scanner writes); the viewer cannot describe "
+                                   f"the folder")
+
+
 def mesh_units(path: Path) -> str | None:
     """The length unit a mesh file records (``"m"``, ``"mm"``, ``"cm"``, ``"in"``), or None if it says none.
 
@@ -101,10 +127,11 @@ def _mesh(root: Path, path: Path, label: str, role: str) -> dict:
 
 def _json(path: Path) -> dict:
     try:
-        return json.loads(path.read_text())
+        value = json.loads(path.read_text())
     except (OSError, ValueError) as e:
         log.debug("cannot read %s: %s", path, e)
         return {}
+    return value if isinstance(value, dict) else {}
 
 
 def _poses(folder: Path) -> dict[int, list]:

@@ -37,13 +37,13 @@ def expand_images(items: list[str]) -> list[Path]:
 
 def load_images(items: list[str]) -> list[tuple[str, object]]:
     """``(file name, grey image)`` of every image; an unreadable file is a :class:`ScannerError`."""
-    import cv2
+    from scanner.io.images import read_image
 
     images = []
     for path in expand_images(items):
-        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise ScannerError(f"cannot read image {path} (not an image file or damaged); remove it from the list")
+        img = read_image(path, grey=True)
+        if img.dtype != "uint8":
+            img = (img >> 8).astype("uint8")
         images.append((path.name if path.name not in dict(images) else str(path), img))
     return images
 

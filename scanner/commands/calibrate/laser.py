@@ -48,10 +48,9 @@ def _load_calibration(path: Path, image_size: tuple[int, int]):
 
 
 def run(args: argparse.Namespace) -> int:
-    import cv2
-
     from calibration.laser_planes import LaserPlaneOptions
     from scanner.commands.calibrate.camera import expand_images
+    from scanner.io.images import read_image
     from scanner.rig_calibration.laser_session import (
         LaserCalibrationOptions,
         calibrate_laser_images,
@@ -59,9 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     paths = expand_images(args.images)
     off = expand_images(args.off) if args.off else None
-    first = cv2.imread(str(paths[0]), cv2.IMREAD_UNCHANGED)
-    if first is None:
-        raise ScannerError(f"cannot read image {paths[0]}")
+    first = read_image(paths[0])
     calibration = _load_calibration(args.calibration, (first.shape[1], first.shape[0]))
     if args.laser_index < 0:
         raise ScannerError(f"--laser-index must be 0 or more, got {args.laser_index}")
