@@ -84,6 +84,9 @@ def run(args: argparse.Namespace) -> int:
         raise ScannerError(f"--out {args.out} exists and is not a folder; choose another path")
     if args.object is not None and not args.object.exists():
         raise ScannerError(f"object file {args.object} does not exist; give the path of a PLY, OBJ or STL mesh")
+    if args.object is not None and args.object.is_file():
+        from scanner.io.mesh import read_mesh
+        read_mesh(args.object)      # a damaged file is refused here, before the simulator's reader sees it
     if len(args.method) > 1 and args.method_option:
         raise ScannerError("--method-option applies to one method; give a single --method with it")
     options = DemoOptions(out_dir=args.out, object_path=args.object, up=args.up, methods=args.method,

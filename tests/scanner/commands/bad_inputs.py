@@ -196,10 +196,10 @@ def corpus(seed: int, folder: Path, *, session: Path) -> list[Case]:
     # --- the subcommands ------------------------------------------------------------------------------------
     for s in sessions:
         add(f"reconstruct {s.name}", "reconstruct", s, "--no-progress")
-    add("reconstruct, a bad --calibration", "reconstruct", session, "--calibration", cal, "--out", out / "r",
-        "--no-progress")
-    add("reconstruct, a bad OpenCV --calibration", "reconstruct", session, "--calibration", yaml, "--out", out / "r2",
-        "--no-progress")
+    add("reconstruct, a bad --calibration", "reconstruct", session, "--calibration", cal, "--out",
+        out / "r.ply", "--no-progress")
+    add("reconstruct, a bad OpenCV --calibration", "reconstruct", session, "--calibration", yaml, "--out",
+        out / "r2.ply", "--no-progress")
     add("reconstruct a folder that is no session", "reconstruct", folder / "not_a_session")
     add("reconstruct a mesh", "reconstruct", meshes[".ply"])
     add("scan, a bad rig file", "scan", "--rig", rig_file, "--out", out / "scan")
@@ -209,7 +209,8 @@ def corpus(seed: int, folder: Path, *, session: Path) -> list[Case]:
         "checkerboard:8x6:0.04", "--out", out / "c.json")
     add("calibrate camera, a bad board file", "calibrate", "camera", good / "left.png", "--board", board,
         "--out", out / "c.json")
-    add("calibrate turntable, a bad calibration", "calibrate", "turntable", folder / "not_a_session", "--board",
+    (folder / "turntable_views" / "turntable").mkdir(parents=True, exist_ok=True)
+    add("calibrate turntable, a bad calibration", "calibrate", "turntable", folder / "turntable_views", "--board",
         "checkerboard:8x6:0.04", "--calibration", cal, "--out", out / "t.json")
     add("calibrate laser, a bad calibration", "calibrate", "laser", good / "left.png", "--board",
         "checkerboard:8x6:0.04", "--calibration", xml, "--out", out / "l.json")

@@ -47,21 +47,22 @@ class _Served(Exception):
     """``scanner view`` started serving (it would wait for Ctrl-C): it took the bad input."""
 
 
-def _run(argv, capsys, caplog) -> tuple[int, list[str]]:
+def _run(argv, capfd, caplog) -> tuple[int, list[str]]:
+    """Exit status and stderr's lines, the file descriptor's (so a C library's prints count) and the log's."""
     caplog.clear()
     with caplog.at_level(logging.WARNING):
         try:
             code = main(list(argv))
         except SystemExit as e:             # argparse
             code = e.code
-    err = capsys.readouterr().err
+    err = capfd.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.strip()] + [r.getMessage() for r in caplog.records]
     return code, lines
 
 
 @pytest.mark.parametrize("seed", DEVELOPMENT_SEEDS + HELD_OUT_SEEDS,
                          ids=[f"development-{s}" for s in DEVELOPMENT_SEEDS] + [f"held-out-{s}" for s in HELD_OUT_SEEDS])
-def test_every_bad_input_is_one_line_and_exit_2(cases, seed, capsys, caplog, monkeypatch):
+def test_every_bad_input_is_one_line_and_exit_2(cases, seed, capfd, caplog, monkeypatch):
     from scanner.commands import view
 
     def served():
@@ -72,7 +73,7 @@ def test_every_bad_input_is_one_line_and_exit_2(cases, seed, capsys, caplog, mon
     failures = []
     for case in cases[seed]:
         try:
-            code, lines = _run(case.argv, capsys, caplog)
+            code, lines = _run(case.argv, capfd, caplog)
         except _Served:
             code, lines = 0, ["served the bad input"]
         ok = code == 2 and len(lines) == 1 and lines[0].startswith("scanner: error:") and "Traceback" not in lines[0]
@@ -89,7 +90,7 @@ def test_a_real_process_prints_one_line(cases):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
 
 
-def test_a_bug_is_one_line_with_a_hint_and_the_traceback_only_with_v(monkeypatch, capsys):
+def test_a_bug_is_one_line_with_a_hint_and_the_traceback_only_with_v(monkeypatch, capfd):
     from scanner.commands import export
 
     def broken(args):
@@ -97,7 +98,7 @@ def test_a_bug_is_one_line_with_a_hint_and_the_traceback_only_with_v(monkeypatch
 
     monkeypatch.setattr(export, "run", broken)
     assert main(["export", "x.ply", "--out", "y.stl"]) == 3
-    err = capsys.readouterr().err
+    err = capfd.readouterr().err
     assert err.count("\n") == 1 and "internal error" in err and "scanner -v export" in err and "Traceback" not in err
     assert main(["-v", "export", "x.ply", "--out", "y.stl"]) == 3
-    assert "Traceback" in capsys.readouterr().err
+    assert "Traceback" in capfd.readouterr().err
