@@ -169,11 +169,11 @@ class CameraModel:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 1_000_000:
                 raise ValueError(f"{name} {value!r} is not a whole number of pixels")
-        if not np.isfinite(self.K).all() or not (self.K[0, 0] > 0 and self.K[1, 1] > 0):
+        if not (np.isfinite(self.K).all() and self.K[0, 0] > 0 and self.K[1, 1] > 0 and np.abs(self.K).max() < 1e8):
             raise ValueError(f"K must be finite with positive focal lengths, got {self.K.tolist()}")
         if not np.allclose(self.K[2], [0, 0, 1]):
             raise ValueError(f"K's last row must be 0 0 1, got {self.K[2].tolist()}")
-        if not np.isfinite(self.dist).all():
+        if not (np.isfinite(self.dist).all() and np.abs(self.dist).max(initial=0) < 1e8):
             raise ValueError(f"distortion coefficients that are not finite: {self.dist.tolist()}")
         if self.rms_px is not None and not (isinstance(self.rms_px, (int, float)) and np.isfinite(self.rms_px)
                                             and self.rms_px >= 0):

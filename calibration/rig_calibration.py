@@ -31,8 +31,8 @@ def _is_number(value) -> bool:
 
 def _check_rigid(what: str, pose) -> None:
     pose = np.asarray(pose, dtype=float)
-    if pose.shape != (4, 4) or not np.isfinite(pose).all():
-        raise ValueError(f"{what} must be a finite 4x4 matrix")
+    if pose.shape != (4, 4) or not np.isfinite(pose).all() or np.abs(pose).max() > 1e4:
+        raise ValueError(f"{what} must be a finite 4x4 matrix (metres)")
     r = pose[:3, :3]
     if not (np.allclose(r @ r.T, np.eye(3), atol=1e-4) and np.linalg.det(r) > 0
             and np.allclose(pose[3], [0, 0, 0, 1])):

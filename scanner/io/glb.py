@@ -87,6 +87,13 @@ def write_glb(path: str | os.PathLike, mesh: Mesh, *, unit: str = "m") -> None:
 
 
 def _node_matrix(node: dict) -> np.ndarray:
+    m = _node_transform(node)
+    if not np.isfinite(m).all() or np.abs(m).max() > 1e12:
+        raise ValueError(f"a node's transform is not finite: {m.tolist()}")
+    return m
+
+
+def _node_transform(node: dict) -> np.ndarray:
     if "matrix" in node:
         return np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T   # column-major in the file
     x, y, z, w = node.get("rotation", (0.0, 0.0, 0.0, 1.0))
@@ -134,10 +141,18 @@ class _Reader:
             raise self.fail(f"accessor {index} runs past the end of the binary chunk; the file is truncated")
         raw = np.frombuffer(self.blob, np.uint8, count=need - start if count else 0, offset=start)
         rows = np.lib.stride_tricks.as_strided(raw, shape=(count, dtype.itemsize * width), strides=(stride, 1))
-        values = np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
+        with np.errstate(invalid="ignore"):         # a signalling NaN warns when cast; meshes are checked later
+            values = np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
         if a.get("normalized"):
             values /= float(np.iinfo(dtype).max)
         return values
+
+    def indices(self, index: int) -> np.ndarray:
+        """(T, 3) triangle indices of an accessor, which must hold whole numbers."""
+        values = self.accessor(index)
+        if not (np.isfinite(values).all() and (values == np.round(values)).all()) or values.size % 3:
+            raise self.fail(f"accessor {index} does not hold whole triangles of vertex indices")
+        return values.astype(np.int64).reshape(-1, 3)
 
     def primitives(self):
         """(primitive, world-from-mesh matrix) of every mesh in the default scene."""
@@ -188,8 +203,7 @@ def read_glb(path: str | os.PathLike) -> Mesh:
                 continue        # points and lines are not surfaces
             m = z_up_from_y_up @ world_from_mesh
             v = reader.accessor(prim["attributes"]["POSITION"])
-            idx = (reader.accessor(prim["indices"]).astype(np.int64).reshape(-1, 3) if "indices" in prim
-                   else np.arange(len(v)).reshape(-1, 3))
+            idx = (reader.indices(prim["indices"]) if "indices" in prim else np.arange(len(v)).reshape(-1, 3))
             vs.append(frames.apply(m, v))
             ts.append(idx + offset)
             offset += len(v)

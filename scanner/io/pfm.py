@@ -63,7 +63,8 @@ def read_pfm(path: str | os.PathLike) -> np.ndarray:
     if len(body) < 4 * count:
         raise ScannerError(f"{path} is truncated: {len(body)} bytes of samples for a {w}x{h}x{channels} image "
                            f"({4 * count} needed)")
-    a = np.frombuffer(body[:4 * count], dtype="<f4" if scale < 0 else ">f4").astype(np.float32)
+    with np.errstate(invalid="ignore"):             # a signalling NaN warns when cast; it becomes NaN below
+        a = np.frombuffer(body[:4 * count], dtype="<f4" if scale < 0 else ">f4").astype(np.float32)
     a = a.reshape((h, w) if channels == 1 else (h, w, 3))
     a = np.flipud(a).copy()
     a[~np.isfinite(a)] = np.nan

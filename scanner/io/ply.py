@@ -148,13 +148,15 @@ def read_ply(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
     vertex = ply.elements.get("vertex")
     if vertex is None or not {"x", "y", "z"} <= set(vertex.data):
         raise ScannerError(f"cannot read PLY {path}: it has no vertex element with x, y, z; check the file")
-    v = np.stack([vertex.data[k] for k in "xyz"], axis=1).astype(np.float64)
+    with np.errstate(invalid="ignore"):             # a signalling NaN warns when cast; it is refused below
+        v = np.stack([vertex.data[k] for k in "xyz"], axis=1).astype(np.float64)
     if not np.isfinite(v).all():
         raise ScannerError(f"cannot read PLY {path}: {int((~np.isfinite(v).all(axis=1)).sum())} vertices have "
                            f"coordinates that are not finite numbers; the file is damaged")
     n = None
     if {"nx", "ny", "nz"} <= set(vertex.data):
-        n = np.stack([vertex.data[k] for k in ("nx", "ny", "nz")], axis=1).astype(np.float64)
+        with np.errstate(invalid="ignore"):
+            n = np.stack([vertex.data[k] for k in ("nx", "ny", "nz")], axis=1).astype(np.float64)
         if not np.isfinite(n).all():
             n = None            # normals are derived data: drop unusable ones rather than the mesh
             log.warning("%s: non-finite vertex normals ignored", path)

@@ -113,11 +113,15 @@ def _parse_header(f, path: Path) -> PlyFile:
         elif key == "element":
             if len(words) != 3 or not words[2].isdigit():
                 raise ScannerError(f"{path}: bad PLY element line {line!r}")
+            if words[1] in ply.elements:
+                raise ScannerError(f"{path}: the PLY header declares element {words[1]!r} twice")
             current = PlyElement(words[1], int(words[2]), [])
             ply.elements[current.name] = current
         elif key == "property":
             if current is None:
                 raise ScannerError(f"{path}: PLY property {line!r} before any element")
+            if words[-1] in {p.name for p in current.properties} or words[-1].endswith("__count"):
+                raise ScannerError(f"{path}: element {current.name} declares property {words[-1]!r} twice")
             if len(words) == 5 and words[1] == "list" and words[2] in _TYPES and words[3] in _TYPES:
                 current.properties.append(PlyProperty(words[4], words[3], words[2]))
             elif len(words) == 3 and words[1] in _TYPES:
@@ -307,8 +311,9 @@ def read_ply_elements(path: str | os.PathLike) -> PlyFile:
             body = f.read()
     except OSError as e:
         raise ScannerError(f"cannot read PLY {path}: {e}; check the path") from None
-    if ply.format == "ascii":
-        _read_ascii(body, ply, path)
-    else:
-        _read_binary(body, ply, path)
+    with np.errstate(invalid="ignore", over="ignore"):    # a signalling NaN cast warns; values are checked by users
+        if ply.format == "ascii":
+            _read_ascii(body, ply, path)
+        else:
+            _read_binary(body, ply, path)
     return ply

@@ -28,10 +28,11 @@ from calibration.errors import ScannerError
 def pose_from_conf(values: list[float]) -> np.ndarray:
     """``world_from_scan`` (4, 4) of one line's ``tx ty tz qx qy qz qw``."""
     t, q = np.asarray(values[:3], float), np.asarray(values[3:7], float)
-    if not np.isfinite(t).all():
-        raise ValueError(f"a translation that is not finite: {list(t)}")
-    if not np.isfinite(q).all() or np.linalg.norm(q) < 1e-9:
+    if not (np.isfinite(t).all() and np.abs(t).max() < 1e6):
+        raise ValueError(f"a translation that is not a finite number of metres: {list(t)}")
+    if not np.isfinite(q).all() or np.abs(q).max() == 0 or np.linalg.norm(q / np.abs(q).max()) < 1e-9:
         raise ValueError(f"not a rotation quaternion: {list(q)}")
+    q = q / np.abs(q).max()
     out = np.eye(4)
     out[:3, :3] = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix().T
     out[:3, 3] = t

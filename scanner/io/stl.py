@@ -76,7 +76,8 @@ def read_stl(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
     header = data[:_HEADER_BYTES].decode("ascii", errors="replace")
     count = int(np.frombuffer(data[80:84], "<u4")[0]) if len(data) >= 84 else -1
     if count >= 0 and len(data) == 84 + count * _FACET.itemsize:
-        corners = np.frombuffer(data, _FACET, count=count, offset=84)["corners"].astype(np.float64)
+        with np.errstate(invalid="ignore"):         # a signalling NaN warns when cast; it is refused below
+            corners = np.frombuffer(data, _FACET, count=count, offset=84)["corners"].astype(np.float64)
     elif data.lstrip()[:5].lower() == b"solid":
         corners = _read_ascii(data, path)
         header = data.split(b"\n", 1)[0].decode("ascii", errors="replace")

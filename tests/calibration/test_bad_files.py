@@ -112,7 +112,9 @@ def test_damaged_opencv_files_give_a_usable_calibration_or_a_clear_error(suffix,
 @pytest.mark.parametrize("rows, cols, data", [(3, 2, "600., 0., 320., 0., 600., 240."),
                                               (2, 2, "600., 0., 0., 600."),
                                               (3, 3, "600., 0., 320., 0., 600., 240., 0., 0."),
-                                              (3, 3, "600., 0., 320., 0., 600., 240., 0., 0., 1., 5.")])
+                                              (3, 3, "600., 0., 320., 0., 600., 240., 0., 0., 1., 5."),
+                                              (4_000_000_000, 3, "600., 0., 320."),       # OpenCV would allocate
+                                              (200_000, 200_000, "1.")])                  # hundreds of GB
 def test_a_matrix_with_the_wrong_number_of_elements_is_named(tmp_path, rows, cols, data):
     """The issue's example: an OpenCV YAML whose camera matrix holds the wrong number of elements."""
     path = tmp_path / "cam.yaml"

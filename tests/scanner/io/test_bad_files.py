@@ -186,6 +186,18 @@ def test_damaged_images_give_an_image_or_a_clear_error(name, data):
         check_reader(read_image, path, check_result=_image_is_usable)
 
 
+def test_a_png_declaring_more_pixels_than_it_can_hold_is_refused(tmp_path):
+    """A decompression bomb: the header says 100000 x 100000; OpenCV would allocate 10 GB to decode it."""
+    import struct
+    import zlib
+    data = bytearray(IMAGES["grey.png"])
+    data[16:24] = struct.pack(">II", 100_000, 100_000)
+    data[29:33] = struct.pack(">I", zlib.crc32(bytes(data[12:29])))      # the IHDR checksum made to match
+    (tmp_path / "bomb.png").write_bytes(bytes(data))
+    error = check_reader(read_image, tmp_path / "bomb.png")
+    assert isinstance(error, ScannerError) and "declares" in str(error)
+
+
 def test_what_is_not_an_image_is_named(tmp_path):
     for name, data in [("empty.png", b""), ("text.png", b"hello"), ("mesh.png", MESHES[".ply"]["m.ply"])]:
         (tmp_path / name).write_bytes(data)
