@@ -35,11 +35,18 @@ def _matrix(node) -> np.ndarray | None:
     numbers matching the length of ``data`` (OpenCV believes the header, and allocates gigabytes for a
     damaged one, or fails with a cv2.error)."""
     rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
-    if rows.empty() and cols.empty():
+    sizes = node.getNode("sizes")                   # an !!opencv-nd-matrix
+    if rows.empty() and cols.empty() and sizes.isSeq():
+        dims = [sizes.at(i) for i in range(sizes.size())]
+        if not dims or not all(d.isInt() and d.real() >= 0 for d in dims):
+            raise ValueError("its sizes are not whole numbers")
+        r, c = int(np.prod([d.real() for d in dims])), 1
+    elif rows.empty() and cols.empty():
         return None                                 # a map that is not a matrix
-    if not (rows.isInt() and cols.isInt()) or rows.real() < 0 or cols.real() < 0:
+    elif not (rows.isInt() and cols.isInt()) or rows.real() < 0 or cols.real() < 0:
         raise ValueError("its rows and cols are not whole numbers")
-    r, c = int(rows.real()), int(cols.real())
+    else:
+        r, c = int(rows.real()), int(cols.real())
     dt = node.getNode("dt").string() if not node.getNode("dt").empty() else "d"
     channels = int(dt[:-1]) if dt[:-1].isdigit() else 1
     n = data.size() if data.isSeq() else (1 if not data.empty() else 0)
