@@ -14,6 +14,7 @@ Lowest first (each may import only those below it; checked by the import-linter 
 ``sessions`` / ``rig_calibration`` scan sessions on disk / calibrating a whole rig
 ``demo``                           the simulated rig end to end, with a report against the truth
 ``web``                            the local viewer (``scanner view``, ``--view``), three.js shipped inside
+``batch``                          many sessions as one Dask task graph (a task per view, per session)
 ``commands``, ``cli``              the ``scanner`` command line
 =================================  ==============================================================
 

@@ -37,6 +37,17 @@ def to_grey(images: np.ndarray) -> np.ndarray:
 
 def read_8bit(path: Path) -> np.ndarray:
     """A stored frame as 8-bit grey or RGB, for showing it (16-bit frames keep their top byte)."""
+    if Path(path).suffix.lower() in (".tif", ".tiff"):      # a session's Zstandard TIFF (OpenCV lacks zstd)
+        from scanner.io.frames import decode_frame
+        try:
+            image = decode_frame(Path(path).read_bytes(), Path(path).name)
+        except (OSError, ScannerError):
+            raise ScannerError(f"cannot read image {path}; check the file") from None
+        if image.dtype == np.uint16:
+            image = (image >> 8).astype(np.uint8)
+        elif image.dtype != np.uint8:
+            image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        return image[..., :3] if image.ndim == 3 else image
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ScannerError(f"cannot read image {path}; check the file")
@@ -136,10 +147,18 @@ def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> 
     problem = png_problem(data)
     if problem:
         raise ScannerError(f"{what} {path} is a damaged PNG file: {problem}; check the file")
-    try:
-        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-    except cv2.error:
-        image = None
+    rgb = False
+    if path.suffix.lower() in (".tif", ".tiff") and data:   # a session's frames are Zstandard TIFF (not OpenCV's)
+        from scanner.io.frames import decode_frame
+        try:
+            image, rgb = decode_frame(data, path.name), True
+        except ScannerError as e:
+            raise ScannerError(f"{what} {path}: {e}; check the file") from None
+    else:
+        try:
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+        except cv2.error:
+            image = None
     if image is None or image.size == 0:
         raise ScannerError(f"{what} {path} is not an image OpenCV can read (PNG, TIFF, JPEG, PPM, PGM, ...) or "
                            f"is damaged; check the file")
@@ -150,5 +169,6 @@ def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> 
     if image.ndim == 3:
         if image.shape[2] not in (3, 4):
             raise ScannerError(f"{what} {path} has {image.shape[2]} channels; give a grey, RGB or RGBA image")
-        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+        image = image[..., :3] if rgb else cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4
+                                                        else cv2.COLOR_BGR2RGB)
     return to_grey(image) if grey else image

@@ -196,19 +196,21 @@ def test_options_are_validated():
 def test_inconsistent_skip_edge_is_pruned(truth, monkeypatch):
     """A plausible but wrong ICP result on an uncertain edge is pruned by the line process."""
     from scanner.registration import multiview as registration
+    from scanner.registration.alignment_cache import AlignmentCache
 
     initial, _ = _perturb(truth)
-    pairwise, calls = registration.align_pair, []
-    wrong = [k for k, e in enumerate(registration._edge_list(N_VIEWS, RegistrationOptions())) if e[2] == "skip"][3]
+    edges = registration._edge_list(N_VIEWS, RegistrationOptions())
+    wrong = [k for k, e in enumerate(edges) if e[2] == "skip"][3]
+    pair = (edges[wrong][1], edges[wrong][0])          # (source, target)
+    aligned = AlignmentCache.align
 
-    def corrupted(source, target, **kwargs):
-        out = pairwise(source, target, **kwargs)
-        if len(calls) == wrong:  # 1.5 deg off, within max_correction_deg
-            out = dataclasses.replace(out, transformation=frames.rotation_z(1.5) @ out.transformation)
-        calls.append(1)
+    def corrupted(self, pairs, clouds, **kwargs):
+        out = aligned(self, pairs, clouds, **kwargs)
+        if pair in out:  # 1.5 deg off, within max_correction_deg
+            out[pair] = dataclasses.replace(out[pair], transformation=frames.rotation_z(1.5) @ out[pair].transformation)
         return out
 
-    monkeypatch.setattr(registration, "align_pair", corrupted)
+    monkeypatch.setattr(AlignmentCache, "align", corrupted)
     result = register_views(initial, options=POOR_TURNTABLE)
     bad = result.edges[wrong]
     assert bad.kind == "skip" and bad.accepted and bad.pruned
@@ -270,3 +272,29 @@ def test_odometry_information_is_about_the_turntable_axis():
     assert e @ info @ e == pytest.approx(1.0)
     assert np.deg2rad(0.01) ** 2 * info[0, 0] == pytest.approx(1.0)
     assert 1e-8 * info[5, 5] == pytest.approx(1.0)
+
+
+def test_alignments_computed_ahead_give_the_same_poses_and_are_not_recomputed(refined, monkeypatch):
+    """Streaming fills an AlignmentCache view by view; registering with it gives the poses of a
+    registration from scratch and aligns only what the cache lacks (and what no longer fits)."""
+    from scanner.registration import alignment_cache
+    from scanner.registration.alignment_cache import AlignmentCache
+    from scanner.registration.multiview import icp_settings, ring_pairs
+
+    initial, result = refined
+    cache = AlignmentCache()
+    n = len(initial)
+    for view in range(n):
+        cache.prefetch({i: s for i, s in enumerate(initial[:view + 1])}, ring_pairs(n, view, POOR_TURNTABLE),
+                       voxel_m=POOR_TURNTABLE.voxel_m, **icp_settings(POOR_TURNTABLE))
+    calls = []
+    real = alignment_cache.align_pair
+    monkeypatch.setattr(alignment_cache, "align_pair", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = register_views(initial, options=POOR_TURNTABLE, cache=cache)
+    assert calls == []                                   # every ring edge was computed ahead
+    for a, b in zip(again.poses, result.poses):
+        assert np.allclose(a, b, atol=1e-9)
+    moved = [s.with_pose(frames.rotation_z(0.3) @ s.turntable_from_camera) if i == 2 else s
+             for i, s in enumerate(initial)]
+    register_views(moved, options=POOR_TURNTABLE, cache=cache)
+    assert len(calls) == 4                               # the edges of the changed view, recomputed

@@ -88,12 +88,18 @@ def test_very_long_and_deep_paths_are_refused_cleanly():
 
 def _raw(port: int, request: bytes) -> bytes:
     """The server's whole answer to ``request`` sent as raw bytes."""
+    chunks = []
     with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
-        s.sendall(request)
-        s.shutdown(socket.SHUT_WR)
-        chunks = []
-        while chunk := s.recv(65536):
-            chunks.append(chunk)
+        try:
+            s.sendall(request)
+            s.shutdown(socket.SHUT_WR)
+        except OSError:             # the server answered and closed before reading it all (e.g. 414)
+            pass
+        try:
+            while chunk := s.recv(65536):
+                chunks.append(chunk)
+        except ConnectionResetError:
+            pass
     return b"".join(chunks)
 
 
