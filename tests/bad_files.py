@@ -132,6 +132,35 @@ def bad_json(document) -> st.SearchStrategy[bytes]:
     return st.one_of(json_mutation(document), json_mutation(document), byte_mutation(text))
 
 
+#: A small simulated session's rig (2 views, Gray code columns only, a 48-pixel camera): damaged copies of
+#: its session are what the session tests and the command line's corpus open.
+SMALL_SESSION_RIG = """
+[camera]
+backend = "sim"
+[projector]
+backend = "sim"
+[turntable]
+backend = "sim"
+[scan]
+views = 2
+[scan.options]
+rows = false
+[sim]
+camera_width = 48
+seed = 3
+"""
+
+
+def capture_small_session(folder: Path) -> Path:
+    """Capture :data:`SMALL_SESSION_RIG` into ``folder / "S"`` (a few seconds); returns the session."""
+    from scanner.sessions.start import start_scan
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "rig.toml").write_text(SMALL_SESSION_RIG)
+    start_scan(folder / "rig.toml", folder / "S", progress=False)
+    return folder / "S"
+
+
 def check_reader(read, path: Path, *, name_in_message: str | None = None, check_result=None):
     """Run ``read(path)``: a result (checked by ``check_result``) or a one-line ScannerError naming the file.
 

@@ -15,32 +15,15 @@ import sys
 import pytest
 
 from scanner.cli import main
-from scanner.sessions.start import start_scan
+from tests.bad_files import capture_small_session
 from tests.scanner.commands.bad_inputs import DEVELOPMENT_SEEDS, HELD_OUT_SEEDS, corpus
-
-RIG = """
-[camera]
-backend = "sim"
-[projector]
-backend = "sim"
-[turntable]
-backend = "sim"
-[scan]
-views = 2
-[scan.options]
-rows = false
-[sim]
-camera_width = 48
-seed = 4
-"""
 
 
 @pytest.fixture(scope="module")
 def cases(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bad_inputs")
-    (tmp / "rig.toml").write_text(RIG)
-    start_scan(tmp / "rig.toml", tmp / "S", progress=False)
-    return {seed: corpus(seed, tmp / f"seed_{seed}", session=tmp / "S") for seed in DEVELOPMENT_SEEDS + HELD_OUT_SEEDS}
+    session = capture_small_session(tmp)
+    return {seed: corpus(seed, tmp / f"seed_{seed}", session=session) for seed in DEVELOPMENT_SEEDS + HELD_OUT_SEEDS}
 
 
 class _Served(Exception):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -20,38 +21,22 @@ import numpy as np
 import pytest
 
 pytest.importorskip("hypothesis")
-from hypothesis import given  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from scanner.sessions.folder import Session  # noqa: E402
 from scanner.sessions.rig_file import load_rig_file  # noqa: E402
-from scanner.sessions.start import start_scan  # noqa: E402
-from tests.bad_files import bad_json, byte_mutation, check_reader, text_mutation  # noqa: E402
+from tests.bad_files import bad_json, byte_mutation, capture_small_session, check_reader, text_mutation  # noqa: E402
+from tests.conftest import HYPOTHESIS_EXAMPLES  # noqa: E402
 from tests.paths import EXAMPLES as EXAMPLE_DIR  # noqa: E402
 
-RIG = """
-[camera]
-backend = "sim"
-[projector]
-backend = "sim"
-[turntable]
-backend = "sim"
-[scan]
-views = 2
-[scan.options]
-rows = false
-[sim]
-camera_width = 48
-seed = 3
-"""
+#: Opening a session (checksums, decoding its frames) costs ~100 ms: half the profile's examples.
+SESSION_EXAMPLES = settings(max_examples=max(5, HYPOTHESIS_EXAMPLES // 2))
 
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("bad_sessions")
-    (tmp / "rig.toml").write_text(RIG)
-    start_scan(tmp / "rig.toml", tmp / "S", progress=False)
-    return tmp / "S"
+    return capture_small_session(tmp_path_factory.mktemp("bad_sessions"))
 
 
 def open_session(path: Path):
@@ -66,32 +51,41 @@ def open_session(path: Path):
 
 
 def _copy(session: Path) -> tuple[tempfile.TemporaryDirectory, Path]:
+    """A copy of ``session`` made of hard links (cheap): replace a file with :func:`_write`, never in place."""
     tmp = tempfile.TemporaryDirectory()
     copy = Path(tmp.name) / "S"
-    shutil.copytree(session, copy)
+    shutil.copytree(session, copy, copy_function=os.link)
     return tmp, copy
 
 
+def _write(path: Path, data: bytes) -> None:
+    path.unlink()                   # a hard link to the original session's file: break it first
+    path.write_bytes(data)
+
+
+@SESSION_EXAMPLES
 @given(data=st.data())
 def test_a_damaged_manifest_gives_a_session_or_a_clear_error(session, data):
     manifest = json.loads((session / "session.json").read_text())
     damaged = data.draw(bad_json(manifest))
     tmp, copy = _copy(session)
     with tmp:
-        (copy / "session.json").write_bytes(damaged)
+        _write(copy / "session.json", damaged)
         check_reader(open_session, copy, name_in_message="S")
 
 
+@SESSION_EXAMPLES
 @given(data=st.data())
 def test_a_damaged_station_record_gives_a_session_or_a_clear_error(session, data):
     record = json.loads((session / "frames" / "station_000" / "station.json").read_text())
     damaged = data.draw(bad_json(record))
     tmp, copy = _copy(session)
     with tmp:
-        (copy / "frames" / "station_000" / "station.json").write_bytes(damaged)
+        _write(copy / "frames" / "station_000" / "station.json", damaged)
         check_reader(open_session, copy, name_in_message="S")
 
 
+@SESSION_EXAMPLES
 @given(data=st.data())
 def test_a_damaged_frame_with_a_matching_checksum_is_a_clear_error(session, data):
     """A frame replaced after capture, its checksum updated to match (e.g. by another tool)."""
@@ -101,9 +95,9 @@ def test_a_damaged_frame_with_a_matching_checksum_is_a_clear_error(session, data
     damaged = data.draw(byte_mutation((station / frame["file"]).read_bytes()))
     tmp, copy = _copy(session)
     with tmp:
-        (copy / "frames" / "station_000" / frame["file"]).write_bytes(damaged)
+        _write(copy / "frames" / "station_000" / frame["file"], damaged)
         frame["sha256"] = hashlib.sha256(damaged).hexdigest()
-        (copy / "frames" / "station_000" / "station.json").write_text(json.dumps(record))
+        _write(copy / "frames" / "station_000" / "station.json", json.dumps(record).encode())
         check_reader(open_session, copy, name_in_message="S")
 
 
