@@ -134,7 +134,7 @@ def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> 
     """
     path = Path(path)
     if not path.is_file():
-        raise ScannerError(f"{what} {path} {'is a folder, not a file' if path.is_dir() else 'does not exist'}; "
+        raise ScannerError(f"cannot read {what} {path}: {'it is a folder' if path.is_dir() else 'it does not exist'}; "
                            f"check the path")
     try:
         data = path.read_bytes()
@@ -142,33 +142,34 @@ def read_image(path: str | Path, *, grey: bool = False, what: str = "image") -> 
         raise ScannerError(f"cannot read {what} {path}: {e.strerror or e}") from None
     declared = _png_declared_bytes(data)
     if declared is not None and declared > _DEFLATE_MAX_RATIO * len(data) + 2**20:
-        raise ScannerError(f"{what} {path} is damaged: its PNG header declares {declared // 8} pixels, more than "
-                           f"{len(data)} bytes can hold")
+        raise ScannerError(f"cannot read {what} {path}: its PNG header declares {declared // 8} pixels, more "
+                           f"than {len(data)} bytes can hold; the file is damaged")
     problem = png_problem(data)
     if problem:
-        raise ScannerError(f"{what} {path} is a damaged PNG file: {problem}; check the file")
+        raise ScannerError(f"cannot read {what} {path}: a damaged PNG file ({problem}); check the file")
     rgb = False
     if path.suffix.lower() in (".tif", ".tiff") and data:   # a session's frames are Zstandard TIFF (not OpenCV's)
         from scanner.io.frames import decode_frame
         try:
             image, rgb = decode_frame(data, path.name), True
         except ScannerError as e:
-            raise ScannerError(f"{what} {path}: {e}; check the file") from None
+            raise ScannerError(f"cannot read {what} {path}: {e}; check the file") from None
     else:
         try:
             image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
         except cv2.error:
             image = None
     if image is None or image.size == 0:
-        raise ScannerError(f"{what} {path} is not an image OpenCV can read (PNG, TIFF, JPEG, PPM, PGM, ...) or "
-                           f"is damaged; check the file")
+        raise ScannerError(f"cannot read {what} {path}: not an image file OpenCV reads (PNG, TIFF, JPEG, PPM, PGM, "
+                           f"...) or damaged; check the file")
     if image.dtype not in (np.uint8, np.uint16):
-        raise ScannerError(f"{what} {path} holds {image.dtype} samples; give an 8- or 16-bit image")
+        raise ScannerError(f"cannot read {what} {path}: it holds {image.dtype} samples; give an 8- or 16-bit image")
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[..., 0]
     if image.ndim == 3:
         if image.shape[2] not in (3, 4):
-            raise ScannerError(f"{what} {path} has {image.shape[2]} channels; give a grey, RGB or RGBA image")
+            raise ScannerError(f"cannot read {what} {path}: it has {image.shape[2]} channels; give a grey, RGB or "
+                               f"RGBA image")
         image = image[..., :3] if rgb else cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4
                                                         else cv2.COLOR_BGR2RGB)
     return to_grey(image) if grey else image

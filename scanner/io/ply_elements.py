@@ -237,6 +237,10 @@ def _read_binary(body: bytes, ply: PlyFile, path: Path) -> None:
 def _fixed_layout(body: bytes, pos: int, el: PlyElement, order: str, path: Path) -> int | None:
     """Read a binary element whose lists all have the length of its first entry's (every triangle
     mesh's faces) with one structured dtype; the position after it, or None if the lengths vary."""
+    if el.count == 0:
+        for p in el.properties:
+            el.data[p.name] = [] if p.is_list else np.zeros(0, _TYPES[p.value_type])
+        return pos
     dtype, at = [], pos
     for p in el.properties:
         if p.is_list:

@@ -226,3 +226,12 @@ def test_damaged_stanford_conf_gives_poses_or_a_clear_error(data):
     tmp, path = _case({"s.conf": data})
     with tmp:
         check_reader(read_conf, path, check_result=_conf_is_usable)
+
+
+def test_elements_of_no_entries_are_read(tmp_path):
+    """A point cloud written with an empty face element (as the stereo command writes one) is not truncated."""
+    from scanner.io.ply import write_ply
+    v = np.random.default_rng(8).uniform(-0.05, 0.05, (10, 3))
+    write_ply(tmp_path / "points.ply", v, np.zeros((0, 3), np.int64))
+    mesh = read_mesh(tmp_path / "points.ply")
+    assert len(mesh.vertices) == 10 and len(mesh.triangles) == 0
