@@ -36,6 +36,8 @@ FRAME_FORMATS = {"tiff-zstd": ".tif", "png": ".png"}
 #: What new sessions store.
 DEFAULT_FRAME_FORMAT = "tiff-zstd"
 _ZSTD_LEVEL = 1
+#: The largest frame a TIFF header may declare before it is believed (a 16-bit RGB 12k x 8k frame).
+MAX_FRAME_BYTES = 12_000 * 8_000 * 3 * 2
 
 
 def frame_suffix(frame_format: str) -> str:
@@ -76,14 +78,27 @@ def decode_frame(data: bytes, name: str) -> np.ndarray:
     """The image in file contents ``data`` of frame file ``name`` (RGB order for colour frames)."""
     suffix = Path(name).suffix.lower()
     if suffix == ".png":
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        from scanner.io.images import png_problem
+        problem = png_problem(data, decompress=False)      # libpng would print its complaint to stderr
+        if problem:
+            raise ScannerError(f"frame {name} is a damaged PNG file: {problem}")
+        try:
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error:
+            img = None
         if img is not None and img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     elif suffix in (".tif", ".tiff"):
         try:
-            img = tifffile.imread(io.BytesIO(data), maxworkers=1)
-        except (ValueError, tifffile.TiffFileError) as e:
-            raise ScannerError(f"frame {name} is not a readable TIFF ({e})") from None
+            with tifffile.TiffFile(io.BytesIO(data)) as tif:
+                page = tif.pages[0]
+                if int(np.prod(page.shape)) * page.dtype.itemsize > MAX_FRAME_BYTES:
+                    raise ScannerError(f"frame {name} declares a {page.shape} image, larger than any camera's")
+                img = page.asarray(maxworkers=1)
+        except ScannerError:
+            raise
+        except Exception as e:      # tifffile and imagecodecs raise many types for damaged data
+            raise ScannerError(f"frame {name} is not a readable TIFF ({type(e).__name__}: {e})") from None
     else:
         raise ScannerError(f"frame {name}: unknown frame file type {suffix!r}")
     if img is None:
