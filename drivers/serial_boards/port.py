@@ -197,15 +197,54 @@ class SerialConnection:
         line = self._pop_line()
         if line is not None:
             return line
+        raise self._timed_out(t, waiting_for)
+
+    def _timed_out(self, t: float, waiting_for: str) -> DeviceTimeoutError:
         if self._buffer:
             partial = bytes(self._buffer)
             self._buffer.clear()
-            raise DeviceTimeoutError(
+            return DeviceTimeoutError(
                 f"incomplete reply {partial!r} from {self.device} on {self.label} within {t:g} s (waiting "
                 f"for {waiting_for}): is the baud rate ({self.baudrate}) right? Then resume the session")
-        raise DeviceTimeoutError(
+        return DeviceTimeoutError(
             f"no reply from {self.device} on {self.label} within {t:g} s (waiting for {waiting_for}): "
             f"is it powered and is this its port? Then resume the session")
+
+    def read_line_or_prompt(self, prompt: bytes, *, timeout_s: float | None = None,
+                            waiting_for: str = "a reply") -> str:
+        """The next line, or ``prompt`` when the device's output continues with it (a prompt need not end
+        its line: the FabScan firmware prints ``>`` alone). A line ending right after the prompt, if it
+        has arrived, goes with it. Each read waits at most ``timeout_s``; at most three reads are made.
+
+        Raises :class:`DeviceTimeoutError` / :class:`DeviceDisconnectedError` as :meth:`read_line`.
+        """
+        t = self.timeout_s if timeout_s is None else float(timeout_s)
+        for _ in range(3):
+            if self._buffer.startswith(prompt):
+                del self._buffer[:len(prompt)]
+                for ending in (b"\r\n", b"\n"):
+                    if self._buffer.startswith(ending):
+                        del self._buffer[:len(ending)]
+                        break
+                log.debug("%s -> %r (prompt)", self.label, prompt)
+                return prompt.decode("ascii", errors="replace")
+            if (line := self._pop_line()) is not None:
+                return line
+            ser = self._port_or_raise()
+            before = len(self._buffer)
+            try:
+                self._set_timeout(ser, t)
+                if self._buffer:
+                    self._buffer += ser.read_until(b"\n")
+                else:
+                    self._buffer += ser.read(1)
+            except (serial.SerialException, OSError) as e:
+                raise self._lost(e, f"waiting for {waiting_for}") from None
+            if len(self._buffer) == before:
+                break                        # nothing more came within the timeout
+        if self._buffer.startswith(prompt) or b"\n" in self._buffer:
+            return self.read_line_or_prompt(prompt, timeout_s=t, waiting_for=waiting_for)
+        raise self._timed_out(t, waiting_for)
 
     def wait(self, duration_s: float, *, doing: str = "waiting") -> list[str]:
         """Let ``duration_s`` pass listening to the line; returns the complete lines that arrived."""

@@ -19,7 +19,7 @@ import logging
 from collections.abc import Callable
 
 from sim.clock import VirtualClock
-from sim.firmware.faults import GARBAGE, FaultInjector
+from sim.firmware.faults import FaultInjector
 from sim.firmware.platform import Platform
 
 log = logging.getLogger(__name__)
@@ -45,18 +45,21 @@ class EmulatedFirmware:
         self.platform = platform
         self.faults = faults or FaultInjector(None)
         self._out = bytearray()
-        self._events: list[tuple[float, int, Callable[[], None]]] = []
+        self._events: list[tuple[float, int, Callable[[], None], bool]] = []
         self._seq = itertools.count()
         self.commands_done = 0
         self.moves_started = 0
         self.disconnected = False
+        self.hung = False                 # stuck in a loop: reads nothing, says nothing (until power-cycled)
+        self._held = b""                  # a reply held back until after the next one (fault "swap")
 
     # Transport side.
     def write(self, data: bytes) -> None:
         self.update()
         if self.disconnected:
             raise DeviceGone("simulated unplug: the device disconnected")
-        self._receive(bytes(data))
+        if not self.hung:
+            self._receive(bytes(data))
 
     def read(self, size: int | None = None) -> bytes:
         self.update()
@@ -81,36 +84,49 @@ class EmulatedFirmware:
 
     def update(self) -> None:
         """Carry out every event the clock has reached, in time order."""
-        now = self.clock.now_s
-        while self._events and self._events[0][0] <= now and not self.disconnected:
-            _, _, action = heapq.heappop(self._events)
+        while self._events and self._events[0][0] <= self.clock.now_s and not self.disconnected:
+            _, _, action, _ = heapq.heappop(self._events)
             action()
 
     # Firmware side.
-    def _schedule(self, t_s: float, action: Callable[[], None]) -> None:
-        heapq.heappush(self._events, (float(t_s), next(self._seq), action))
+    def _schedule(self, t_s: float, action: Callable[[], None], *, wire: bool = False) -> None:
+        """Run ``action`` at virtual time ``t_s``; ``wire``: bytes already on their way (a reset keeps them)."""
+        heapq.heappush(self._events, (float(t_s), next(self._seq), action, wire))
 
     def _cancel_events(self) -> None:
-        self._events.clear()
+        """Forget what the board had planned (moves, prompts, timers); bytes already sent still arrive."""
+        self._events = [e for e in self._events if e[3]]
+        heapq.heapify(self._events)
 
     def _emit(self, data: bytes) -> None:
-        """Output of the current command (dropped when the board is hung)."""
-        if self.faults.silent(self.commands_done):
-            log.debug("%s: hung, dropping %r", type(self).__name__, data)
+        """Send ``data`` (dropped when the board is silent or hung; late when it is slow)."""
+        if not data:
             return
-        self._out += data
+        if self.hung or self.faults.silent(self.commands_done):
+            log.debug("%s: silent, dropping %r", type(self).__name__, data)
+            return
+        delay = self.faults.delay_s
+        if delay > 0:
+            self._schedule(self.clock.now_s + delay, lambda: self._out.extend(data), wire=True)
+        else:
+            self._out += data
 
     def _reply(self, data: bytes) -> None:
         """The answer to one command line; counts the command and applies reply faults."""
-        if self.faults.garble(self.commands_done):
-            data = GARBAGE
-        self._emit(data)
+        data, held = self.faults.reply(self.commands_done, data)
+        if held:
+            self._held += data
+        else:
+            self._emit(data)
+            if self._held:
+                held_back, self._held = self._held, b""
+                self._emit(held_back)
         self.commands_done += 1
 
     def _unplug(self) -> None:
         log.info("%s: simulated unplug at t=%.3f s", type(self).__name__, self.clock.now_s)
         self.disconnected = True
-        self._cancel_events()
+        self._events.clear()
 
     def _receive(self, data: bytes) -> None:
         raise NotImplementedError

@@ -68,3 +68,12 @@ class Move:
             r = total - t
             s = self.distance - 0.5 * a * r * r
         return self.start + math.copysign(s, self.end - self.start)
+
+    def velocity_at(self, t_s: float) -> float:
+        """The speed (>= 0, in the move's units per second) at virtual time ``t_s``."""
+        total = self.duration_s
+        t = t_s - self.start_s
+        if total == 0.0 or t <= 0.0 or t >= total:
+            return 0.0
+        t_ramp, v_peak = self._ramp()
+        return min(self.acceleration * t, v_peak, self.acceleration * (total - t))

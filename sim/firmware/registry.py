@@ -3,7 +3,8 @@
 ``register_world(name, world, clock)`` binds a name to a simulated
 :class:`~sim.world.scene.World`; every port opened under that name (URL or pty)
 gets a freshly booted firmware driving the same physical :class:`Platform`
-(an Arduino reboots when its port opens; the platform does not move). An
+(an Arduino reboots when its port opens; the platform does not move) and the
+same EEPROM (the Horus board's settings survive reopening). An
 unregistered name gets a free-standing platform with its own clock, kept for
 the life of the process so reopening finds it where it was. One-shot faults
 are remembered per name and plan, so a session that resumes after a
@@ -13,6 +14,7 @@ simulated unplug or stall does not meet the same fault again.
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from sim.clock import VirtualClock
@@ -32,7 +34,8 @@ class Board:
 
     clock: VirtualClock
     platform: Platform
-    injectors: dict[FaultPlan, FaultInjector] = field(default_factory=dict)
+    injectors: dict[tuple[FaultPlan, ...], FaultInjector] = field(default_factory=dict)
+    eeprom: dict = field(default_factory=dict)
 
 
 _lock = threading.Lock()
@@ -66,11 +69,19 @@ def clear() -> None:
         _boards.clear()
 
 
-def boot_firmware(kind: str, name: str, *, fault: FaultPlan | None = None, **settings) -> EmulatedFirmware:
-    """A freshly booted firmware of ``kind`` ("horus", "fabscan") on the board named ``name``."""
+def boot_firmware(kind: str, name: str, *, fault: FaultPlan | Sequence[FaultPlan] | None = None,
+                  **settings) -> EmulatedFirmware:
+    """A freshly booted firmware of ``kind`` ("horus", "fabscan") on the board named ``name``.
+
+    ``fault``: one plan or several; one-shot faults are remembered per board and plans.
+    ``settings``: keyword arguments of the firmware class (e.g. ``version``, ``boot_s``).
+    """
     if kind not in FIRMWARES:
         raise ValueError(f"unknown simulated board {kind!r}; choose one of {', '.join(FIRMWARES)}")
     b = board(name)
+    plans = () if fault is None else (fault,) if isinstance(fault, FaultPlan) else tuple(fault)
     with _lock:
-        injector = b.injectors.setdefault(fault, FaultInjector(fault)) if fault else FaultInjector(None)
+        injector = b.injectors.setdefault(plans, FaultInjector(plans)) if plans else FaultInjector(None)
+    if kind == "horus":
+        settings.setdefault("eeprom", b.eeprom)
     return FIRMWARES[kind](clock=b.clock, platform=b.platform, faults=injector, **settings)

@@ -3,7 +3,9 @@
 ``serial.serial_for_url("sim-horus://NAME?fault=stall&move=2")`` returns a
 pyserial port object wired to an emulated board (:mod:`sim.firmware.registry`
 explains NAME). Options: ``fault`` (see :mod:`sim.firmware.faults`), ``after``,
-``move``. It behaves like a real port in *virtual* time: a read with a timeout
+``move``, ``at``, ``delay`` (seconds, for ``fault=slow``), and ``version``
+(the firmware: ``0.2``/``0.1`` for Horus, ``v.20190211``/``v.20170318`` for
+FabScan). It behaves like a real port in *virtual* time: a read with a timeout
 lets the board's clock run until the data is there or the timeout has passed,
 and returns at once in wall time; an unplugged board raises
 :class:`serial.SerialException` like a vanished USB device.
@@ -18,6 +20,7 @@ from __future__ import annotations
 import logging
 import sys
 import urllib.parse
+from collections.abc import Callable
 
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
@@ -30,11 +33,11 @@ log = logging.getLogger(__name__)
 
 SCHEMES = {"sim-horus": "horus", "sim-fabscan": "fabscan"}
 _PACKAGE = "sim.firmware"
-_OPTIONS = ("fault", "after", "move")
+_OPTIONS = ("fault", "after", "move", "at", "delay", "version")
 
 
-def parse_url(url: str) -> tuple[str, str, FaultPlan | None]:
-    """(firmware kind, board name, fault plan) of a ``sim-...://NAME?options`` URL."""
+def parse_url(url: str) -> tuple[str, str, FaultPlan | None, dict]:
+    """(firmware kind, board name, fault plan, firmware settings) of a ``sim-...://NAME?options`` URL."""
     parts = urllib.parse.urlsplit(url)
     if parts.scheme not in SCHEMES:
         raise SerialException(f"expected a URL like 'sim-horus://NAME' or 'sim-fabscan://NAME', got {url!r}")
@@ -46,12 +49,14 @@ def parse_url(url: str) -> tuple[str, str, FaultPlan | None]:
     try:
         if "fault" in query:
             fault = FaultPlan(query["fault"][0], after=int(query.get("after", ["0"])[0]),
-                              move=int(query["move"][0]) if "move" in query else None)
-        elif "after" in query or "move" in query:
-            raise ValueError("'after' and 'move' need a 'fault'")
+                              move=int(query["move"][0]) if "move" in query else None,
+                              at=float(query.get("at", ["0.5"])[0]), delay_s=float(query.get("delay", ["0"])[0]))
+        elif set(query) & {"after", "move", "at", "delay"}:
+            raise ValueError("'after', 'move', 'at' and 'delay' need a 'fault'")
     except ValueError as e:
         raise SerialException(f"bad options in {url!r}: {e}") from None
-    return SCHEMES[parts.scheme], parts.netloc or "default", fault
+    settings = {"version": query["version"][0]} if "version" in query else {}
+    return SCHEMES[parts.scheme], parts.netloc or "default", fault, settings
 
 
 class Serial(SerialBase):
@@ -59,17 +64,32 @@ class Serial(SerialBase):
 
     def __init__(self, *args, **kwargs) -> None:
         self.firmware: EmulatedFirmware | None = None
+        self._boot: Callable[[], EmulatedFirmware] | None = None
         super().__init__(*args, **kwargs)
+
+    @classmethod
+    def for_firmware(cls, boot: Callable[[], EmulatedFirmware], *, name: str = "sim-board://test") -> Serial:
+        """A closed port whose ``open()`` calls ``boot()`` for a freshly booted firmware (tests)."""
+        port = cls()
+        port._boot = boot
+        port._port = name
+        return port
 
     def open(self) -> None:
         if self.is_open:
             raise SerialException("Port is already open.")
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
-        kind, name, fault = parse_url(self._port)
-        self.firmware = boot_firmware(kind, name, fault=fault)
+        if self._boot is not None:
+            self.firmware = self._boot()
+        else:
+            kind, name, fault, settings = parse_url(self._port)
+            try:
+                self.firmware = boot_firmware(kind, name, fault=fault, **settings)
+            except ValueError as e:
+                raise SerialException(f"bad options in {self._port!r}: {e}") from None
         self.is_open = True
-        log.debug("opened simulated %s board %r (fault %s)", kind, name, fault)
+        log.debug("opened simulated board %r", self._port)
 
     def close(self) -> None:
         if self.is_open and self.firmware is not None:

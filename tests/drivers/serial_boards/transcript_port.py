@@ -5,7 +5,8 @@ Python escapes (``\\r\\n``, ``\\x18``):
 
     # comment
     > bytes the host sends (one write)
-    < bytes the device answers (several '<' lines are joined)
+    < bytes the device answers (several '<' lines are joined); before the
+      first '>': what the device says by itself once its port is open
     = 1.5      the host lets 1.5 s pass before the next exchange (emulator replay only)
 
 :class:`TranscriptPort` is a pyserial stand-in that checks every write
@@ -49,6 +50,9 @@ def load(name: str) -> list[Exchange]:
             exchanges.append(Exchange(_unescape(text), wait_before_s=wait, line=no))
             wait = 0.0
         elif kind == "<":
+            if not exchanges:
+                exchanges.append(Exchange(b"", wait_before_s=wait, line=no))
+                wait = 0.0
             exchanges[-1].reply += _unescape(text)
         elif kind == "=":
             wait += float(text)
@@ -72,6 +76,9 @@ class TranscriptPort:
 
     def open(self) -> None:
         self.is_open = True
+        if self.used == 0 and self.exchanges and self.exchanges[0].sent == b"":
+            self._out += self.exchanges[0].reply       # what the device says by itself on opening
+            self.used = 1
 
     def close(self) -> None:
         self.is_open = False
@@ -113,11 +120,12 @@ class TranscriptPort:
 def replay(port: serial.SerialBase, exchanges: list[Exchange], *, reply_timeout_s: float = 60.0) -> None:
     """Play ``exchanges`` against a real pyserial port object and check every reply, and nothing more."""
     for i, ex in enumerate(exchanges, start=1):
-        if ex.wait_before_s:
+        if ex.wait_before_s and ex.sent:
             port.timeout = ex.wait_before_s
             extra = port.read(4096)
             assert extra == b"", f"exchange {i} (line {ex.line}): unexpected output {extra!r} while waiting"
-        port.write(ex.sent)
+        if ex.sent:
+            port.write(ex.sent)
         port.timeout = reply_timeout_s
         got = port.read(len(ex.reply)) if ex.reply else b""
         assert got == ex.reply, f"exchange {i} (line {ex.line}) {ex.sent!r}: expected {ex.reply!r}, got {got!r}"

@@ -153,7 +153,8 @@ def test_sim_horus_example_runs_small(tmp_path):
     session = outcome.session
     assert outcome.summary.captured == [0, 1, 2] and session.validate() == []
     assert session.manifest.devices["turntable"]["backend"] == "horus"
-    assert [session.read_record(i).angle_deg for i in range(3)] == pytest.approx([0.0, 120.0, 240.0])
+    # The board's own step count: within half a step (360/3200 deg) of the plan.
+    assert [session.read_record(i).angle_deg for i in range(3)] == pytest.approx([0.0, 120.0, 240.0], abs=0.057)
 
 
 def test_rig_file_objects_are_frozen():

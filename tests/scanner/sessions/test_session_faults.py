@@ -253,10 +253,10 @@ def sim_horus():
 
 
 @pytest.mark.parametrize("fault, match", [
-    ("stall", r"station 1: turntable move to 120 deg failed: .*stall"),
+    ("hang&at=0.25", r"station 1: turntable move to 120 deg failed: .*did not finish"),
     ("disconnect", r"station 1: turntable move to 120 deg failed: .*(disconnect|unplug|gone)")])
 def test_horus_firmware_faults_stop_the_scan_and_it_resumes(tmp_path, sim_horus, fault, match):
-    name = f"faults-{fault}-{tmp_path.name}"
+    name = f"faults-{fault.split('&')[0]}-{tmp_path.name}"
     port = f'port = "sim-horus://{name}?fault={fault}&move=1"'
     rig_path = write_rig(tmp_path, on_fault="stop", turntable="horus", port=port)
     with pytest.raises(CaptureFault, match=match):
