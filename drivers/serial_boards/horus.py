@@ -69,7 +69,7 @@ log = logging.getLogger(__name__)
 BANNER = "Horus 0.2 ['$' for help]"
 _BANNER_RE = re.compile(r"(\w+) (\S+) \['\$' for help\]")      # any GRBL-like banner, to name it
 _BUSY_STATES = ("Run", "Queue", "Hold")
-_SETTING = re.compile(r"^\$(\d+)=([-+]?\d*\.?\d+)")
+_SETTING = re.compile(r"^\$(\d+)=(-?\d+(?:\.\d+)?) \([ -~]*\)$")   # '$110=180.000 (x max rate, deg/sec)'
 _MAX_LINES = 64            # lines accepted while waiting for one answer (a chattering board is an error)
 
 
@@ -230,8 +230,11 @@ class HorusBoard(SerialBoard):
         settings = {}
         for line in lines:
             m = _SETTING.match(line)
-            if m:
-                settings[int(m.group(1))] = float(m.group(2))
+            if m is None:          # a garbled line: its value cannot be trusted to time the moves
+                raise DeviceError(f"the Horus board on {self.port} answered '$$' with the line {line!r}, not a "
+                                  f"setting: a wrong baud rate ({self._conn.baudrate}) or electrical noise? Check "
+                                  f"the cable, then resume the session")
+            settings[int(m.group(1))] = float(m.group(2))
         missing = [k for k in (100, 110, 120) if not settings.get(k, 0) > 0]
         if missing:
             raise DeviceError(f"the Horus board on {self.port} did not report its settings "
@@ -380,13 +383,14 @@ class HorusBoard(SerialBoard):
 
     def _wait_idle(self, angle_deg: float, expected_s: float, budget_s: float) -> None:
         doing = f"the turntable moved to {angle_deg:g} deg"
-        waited_s, wait_s = 0.0, 0.0
+        waited_s, wait_s, t0 = 0.0, 0.0, self._conn.now_s()
         while True:
             for line in self._conn.wait(wait_s, doing=doing):
                 if line.strip() and line.strip() != "ok":
                     raise DeviceError(f"the Horus board on {self.port} reported {line.strip()!r} while {doing}; "
                                       f"re-home the turntable and resume the session")
-            waited_s += wait_s
+            # The waits asked for, or the port's clock if more passed (a slow board's replies take time too).
+            waited_s = max(waited_s + wait_s, self._conn.now_s() - t0)
             state, rest = self._status_report()
             if state == "Idle":
                 self._arrived(angle_deg, self._sign * self._machine_deg(rest))
@@ -403,7 +407,7 @@ class HorusBoard(SerialBoard):
                     f"{waited_s:.1f} s (expected {expected_s:.1f} s): the board still reports {state!r} (a "
                     f"feed hold, or a board that stopped stepping). Resume the session: the next move resets "
                     f"the board first and continues from where the turntable stopped (or close and reopen it)")
-            wait_s = expected_s if waited_s == 0.0 else self.poll_s
+            wait_s = max(expected_s - waited_s, self.poll_s) if wait_s == 0.0 else self.poll_s
 
     def _arrived(self, angle_deg: float, reported_deg: float) -> None:
         """Take the board's count as the position, if it is the target's step; else it did not get there."""

@@ -9,7 +9,10 @@ pyserial object it is given (tests, PyMeasure-style adapters).
 All waiting happens inside pyserial reads with a timeout (never ``time.sleep``):
 on a real port that is real time, and an emulated port that keeps virtual time
 lets exactly that much virtual time pass, so the same driver code runs against
-hardware and emulators unchanged.
+hardware and emulators unchanged. :meth:`SerialConnection.now_s` reads the
+port's clock (a port object with a ``now_s`` attribute keeps its own time, as
+the emulated boards' do; otherwise ``time.monotonic``), so time spent waiting
+for slow replies counts against a move's budget too.
 
 pyserial errors become :class:`~drivers.errors.DeviceError` s naming the
 device, the port, what the driver was doing and the way out; an empty read
@@ -19,6 +22,7 @@ becomes a :class:`~drivers.errors.DeviceTimeoutError`.
 from __future__ import annotations
 
 import logging
+import time
 from typing import Self
 
 import serial
@@ -120,6 +124,11 @@ class SerialConnection:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def now_s(self) -> float:
+        """The time on the port's clock: its own (an emulated port's virtual time), else the monotonic clock."""
+        t = getattr(self._serial, "now_s", None)
+        return float(t) if isinstance(t, (int, float)) else time.monotonic()
 
     # I/O.
     def _port_or_raise(self) -> serial.SerialBase:

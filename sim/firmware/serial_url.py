@@ -108,6 +108,11 @@ class Serial(SerialBase):
         return self.firmware
 
     @property
+    def now_s(self) -> float | None:
+        """The board's virtual time (drivers time their waits with it: :meth:`SerialConnection.now_s`)."""
+        return None if self.firmware is None else self.firmware.clock.now_s
+
+    @property
     def in_waiting(self) -> int:
         return self._fw().available
 
