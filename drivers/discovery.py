@@ -2,8 +2,11 @@
 
 Each kind has its own lister, which only looks (names from sysfs, USB
 descriptors, device lists) and never opens a device for long. A lister that
-fails (a missing library, no permission) is logged and skipped, so one broken
-source never hides the others. Every source is injectable for tests.
+fails (no permission, a broken library) is logged and skipped, so one broken
+source never hides the others; one whose optional library is missing (depthai
+for OAK devices, pygame for displays) raises :class:`BackendUnavailable`, whose
+one line, saying how to install it, :func:`list_devices` hands back as a note.
+Every source is injectable for tests.
 """
 
 from __future__ import annotations
@@ -15,7 +18,13 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from drivers.errors import DeviceError
+
 log = logging.getLogger(__name__)
+
+
+class BackendUnavailable(DeviceError):
+    """A lister's optional library is missing or unusable; the message says how to install it."""
 
 #: USB (VID, PID or None for any) of serial chips and boards that Arduino-based scanners use
 #: (Ciclop/Horus: BQ ZUM BT-328 with an FTDI chip; FabScan: Arduino Uno; clones: CH340).
@@ -80,8 +89,13 @@ def _read(path: Path) -> str | None:
 def oak_devices(*, dai=None) -> list[DeviceInfo]:
     """Luxonis OAK devices that depthai can see (USB and network)."""
     if dai is None:
+        from drivers.oak.camera import import_depthai
+
         os.environ.setdefault("DEPTHAI_LEVEL", "error")   # depthai warns loudly when USB is unavailable
-        import depthai as dai
+        try:
+            dai = import_depthai()
+        except DeviceError as e:
+            raise BackendUnavailable(f"OAK devices are not listed: {e}") from None
     out = []
     for d in dai.Device.getAllAvailableDevices():
         state = str(getattr(d, "state", "")).rsplit(".", 1)[-1].replace("X_LINK_", "").lower()
@@ -122,9 +136,13 @@ def displays(*, environ: dict | None = None, sizes: Callable[[], Sequence[tuple[
              ) -> list[DeviceInfo]:
     """Displays a projector window can open on: from pygame when installed, else from the environment."""
     env = os.environ if environ is None else environ
+    missing = None
     if sizes is None:
-        from drivers.errors import DeviceError
         from drivers.projector_window import display_sizes, import_pygame
+        try:
+            import_pygame()
+        except DeviceError as e:
+            missing = str(e)
         try:
             found = display_sizes()
             import_pygame().display.quit()
@@ -140,6 +158,8 @@ def displays(*, environ: dict | None = None, sizes: Callable[[], Sequence[tuple[
         if env.get(var):
             out.append(DeviceInfo("display", "display", env[var],
                                   f"{what} (install the projector extra to list screens and sizes)"))
+    if not out and sizes is None and missing is not None:
+        raise BackendUnavailable(f"displays are not listed: {missing}")
     return out
 
 
@@ -147,15 +167,22 @@ def default_sources() -> list[Callable[[], list[DeviceInfo]]]:
     return [v4l2_cameras, oak_devices, serial_ports, displays]
 
 
-def list_devices(*, sources: Sequence[Callable[[], list[DeviceInfo]]] | None = None) -> list[DeviceInfo]:
+def list_devices(*, sources: Sequence[Callable[[], list[DeviceInfo]]] | None = None,
+                 notes: list[str] | None = None) -> list[DeviceInfo]:
     """Everything connected, in the order of ``sources`` (cameras, OAKs, serial ports, displays).
 
-    A source that raises is logged and skipped.
+    A source that raises is logged and skipped; one whose library is missing adds its one line (how to
+    install it) to ``notes``.
     """
     out: list[DeviceInfo] = []
     for source in default_sources() if sources is None else sources:
         try:
             out.extend(source())
+        except BackendUnavailable as e:
+            if notes is not None:
+                notes.append(str(e))
+            else:
+                log.info("%s", e)
         except Exception as e:  # noqa: BLE001 - one broken source must not hide the others
             log.warning("could not list devices from %s: %s", getattr(source, "__name__", source), e)
     return out

@@ -82,6 +82,11 @@ class WindowProjector(Projector):
         Default: whatever the display is set to.
     """
 
+    @staticmethod
+    def check_available() -> None:
+        """Raise a one-line :class:`DeviceError` saying how to install pygame when it is missing."""
+        import_pygame()
+
     def __init__(self, *, display: int = 0, width: int | None = None, height: int | None = None,
                  name: str | None = None) -> None:
         super().__init__(name or f"projector window on display {display}")

@@ -41,14 +41,25 @@ log = logging.getLogger(__name__)
 SOCKETS = ("CAM_A", "CAM_B", "CAM_C")
 
 
+INSTALL_HINT = "pip install 'depthai>=3,<4'"
+
+
 def import_depthai():
-    """depthai, or a :class:`DeviceError` saying how to install it."""
+    """depthai 3, or a :class:`DeviceError` saying how to install it (missing, broken, or the v2 API)."""
     os.environ.setdefault("DEPTHAI_LEVEL", "warn")
     try:
         import depthai
     except Exception as e:  # noqa: BLE001 - a broken native library raises more than ImportError
-        raise DeviceError(f"the OAK backend needs depthai, which cannot be imported ({e}); "
-                          f"pip install 'depthai>=3'") from None
+        raise DeviceError(f"the OAK backend needs depthai 3, which cannot be imported ({e}); "
+                          f"{INSTALL_HINT}") from None
+    version = str(getattr(depthai, "__version__", "0"))
+    try:
+        major = int(version.split(".", 1)[0])
+    except ValueError:
+        major = 0
+    if major != 3:
+        raise DeviceError(f"the OAK backend uses the depthai 3 API, but depthai {version} is installed; "
+                          f"{INSTALL_HINT}")
     return depthai
 
 
@@ -137,6 +148,11 @@ class OakCamera(Camera):
 
     exposure_range_s = (2e-5, 0.033)
     gain_range = (1.0, 16.0)
+
+    @staticmethod
+    def check_available() -> None:
+        """Raise a one-line :class:`DeviceError` saying how to install depthai 3 when it is not usable here."""
+        import_depthai()
 
     def __init__(self, device_id: str | None = None, *, socket: str = "CAM_B", width: int = 640,
                  height: int = 400, fps: float = 30.0, exposure_s: float = 0.01, iso: int = 400,

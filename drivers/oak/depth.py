@@ -67,6 +67,11 @@ class OakStereoDepth(Device):
         The depthai module (tests pass a fake).
     """
 
+    @staticmethod
+    def check_available() -> None:
+        """Raise a one-line :class:`DeviceError` saying how to install depthai 3 when it is not usable here."""
+        import_depthai()
+
     def __init__(self, device_id: str | None = None, *, width: int = 640, height: int = 400, fps: float = 15.0,
                  dot_projector: float = 0.5, flood_light: float = 0.0, dai=None, name: str | None = None) -> None:
         super().__init__(name or f"OAK {device_id or '(first found)'} stereo depth")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import asdict
 
 NAME = "devices"
@@ -29,7 +30,8 @@ def format_table(devices) -> str:
 def run(args: argparse.Namespace, *, sources=None) -> int:
     from drivers.discovery import list_devices
 
-    devices = list_devices(sources=sources)
+    notes: list[str] = []
+    devices = list_devices(sources=sources, notes=notes)
     if args.json:
         print(json.dumps([asdict(d) for d in devices], indent=1))
     elif not devices:
@@ -37,4 +39,6 @@ def run(args: argparse.Namespace, *, sources=None) -> int:
               "permissions (e.g. membership of the 'video' and 'dialout' groups)")
     else:
         print(format_table(devices))
+    for note in notes:              # a backend whose library is missing: one line saying how to install it
+        print(f"note: {note}", file=sys.stderr if args.json else sys.stdout)
     return 0

@@ -260,6 +260,13 @@ def build_rig(rig_file: RigFile) -> Rig:
             devices[spec.role] = getattr(sim_rig, spec.role)
             continue
         cls = _import(BACKENDS[spec.role][spec.backend])
+        check = getattr(cls, "check_available", None)      # an optional library (depthai, pygame) is missing
+        if check is not None:
+            try:
+                check()
+            except ScannerError as e:
+                raise ScannerError(f"[{spec.role}] of {rig_file.path.name}: the {spec.backend} backend is not "
+                                   f"available here: {e}") from None
         try:
             if spec.backend in BOARDS:
                 key = (spec.backend, spec.port)
