@@ -5,6 +5,14 @@ without decorations on the chosen display and shows each pattern with a
 buffer flip. pygame is an optional extra (``pip install 'scanner[projector]'``)
 and is imported only when the window opens.
 
+Presentation: the window asks SDL for vsync (``vsync=1`` with ``SCALED``, an SDL
+renderer that presents at the display's refresh), so each pattern replaces the
+previous one whole, between two refreshes; where the display or driver offers
+no vsync (SDL cannot create such a renderer) it falls back to a plain window
+and says so (``vsync`` is then False), and patterns may tear: the latency
+calibration (:mod:`scanner.rig_calibration.projector_latency`) checks that the
+frames capture keeps show one pattern whole.
+
 Timing: :meth:`show` returns after ``pygame.display.flip()``, i.e. once the
 frame has been handed to the video driver or compositor. The projector shows
 it a refresh period or more later (the compositor, the projector's own frame
@@ -98,6 +106,8 @@ class WindowProjector(Projector):
         self._size = None if width is None else (int(width), int(height))
         self._pygame = None
         self._screen = None
+        #: Whether the window presents in step with the display's refresh (known once open).
+        self.vsync: bool | None = None
 
     def _open(self) -> None:
         sizes = display_sizes()
@@ -112,8 +122,7 @@ class WindowProjector(Projector):
                 raise DeviceError(f"display {self.display} is set to {native[0]}x{native[1]}, not "
                                   f"{self._size[0]}x{self._size[1]}; set it to the projector's native "
                                   f"resolution in the system's display settings, or omit width/height")
-            self._screen = pygame.display.set_mode(native, pygame.NOFRAME | pygame.FULLSCREEN,
-                                                   display=self.display)
+            self._screen, self.vsync = self._set_mode(pygame, native)
             pygame.display.set_caption("scanner projector")
             pygame.mouse.set_visible(False)
         except BaseException:
@@ -122,6 +131,16 @@ class WindowProjector(Projector):
         self._pygame = pygame
         self._size = tuple(int(v) for v in self._screen.get_size())
         log.info("%s: %dx%d full screen", self.name, *self._size)
+
+    def _set_mode(self, pygame, size: tuple[int, int]):
+        """The full-screen window, with vsync where the display offers it (else without, said once)."""
+        flags = pygame.NOFRAME | pygame.FULLSCREEN
+        try:
+            return pygame.display.set_mode(size, flags | pygame.SCALED, display=self.display, vsync=1), True
+        except pygame.error as e:
+            log.warning("%s: the display offers no vsync here (%s); patterns may tear: the latency "
+                        "calibration checks that captured frames show one pattern whole", self.name, e)
+        return pygame.display.set_mode(size, flags, display=self.display), False
 
     def _close(self) -> None:
         super()._close()

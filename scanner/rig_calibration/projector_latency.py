@@ -16,6 +16,17 @@ change), so a projector covering part of the image still measures cleanly.
 The result is the median over all changes, rounded up; the spread is kept
 as a quality figure. Hand-written because it is a few lines of statistics on
 image means, tied to the device interfaces.
+
+**Shown whole (no tearing).** A projector that swaps its image in the middle
+of a refresh shows, for one refresh, the top of the new pattern over the bottom
+of the old one. So the lit pixels are split into the two halves of the
+projector's image (a frame lighting the top half finds them), each half is
+followed on its own, and a frame counts as settled only when both halves are.
+A frame in which one half shows the new level while the other still shows the
+old one is *torn*. Torn frames while a change settles are only counted
+(``torn_frames``; the window's ``vsync`` is recorded beside them); a torn frame
+at or after the number of frames capture discards means capture would store a
+mix of two patterns: that is an error saying what to do.
 """
 
 from __future__ import annotations
@@ -59,12 +70,15 @@ class LatencyResult:
     contrast: float
     lit_fraction: float
     frame_period_s: float | None
+    torn_frames: int | None = None          # frames mixing two patterns while settling (None: not checked)
+    vsync: bool | None = None               # the projector presents with vsync (None: unknown)
 
     def quality(self) -> dict:
         """JSON-ready figures for ``RigCalibration.quality["projector_latency"]``."""
         return {"frames": self.frames, "per_change_frames": list(self.per_change_frames),
                 "max_frames": max(self.per_change_frames), "contrast": self.contrast,
-                "lit_fraction": self.lit_fraction, "frame_period_s": self.frame_period_s}
+                "lit_fraction": self.lit_fraction, "frame_period_s": self.frame_period_s,
+                "torn_frames": self.torn_frames, "vsync": self.vsync}
 
     def store_in(self, calibration: RigCalibration) -> None:
         """Set ``projector_latency_frames`` and the quality figures of ``calibration``."""
@@ -91,14 +105,33 @@ def _burst(camera: Camera, n: int) -> tuple[list[np.ndarray], list[float], float
     return [_grey(f.image) for f in frames], [f.timestamp_s for f in frames], full_scale
 
 
-def _settled_index(levels: np.ndarray, final: float, tolerance: float) -> int:
-    """First index from which every level is within ``tolerance`` of ``final``."""
-    off = np.abs(levels - final) > tolerance
+def _settled_index(levels: np.ndarray, final: np.ndarray, tolerance: float) -> int:
+    """First index from which every level (frames x parts) is within ``tolerance`` of ``final``."""
+    off = np.any(np.abs(levels - final) > tolerance, axis=-1) if levels.ndim > 1 else np.abs(levels - final) > tolerance
     return int(np.flatnonzero(off)[-1] + 1) if off.any() else 0
 
 
+def _torn(levels: np.ndarray, old: np.ndarray, new: np.ndarray, tolerance: float) -> np.ndarray:
+    """Indices of the frames in which one part shows the new level while another still shows the old."""
+    at_new = np.abs(levels - new) <= tolerance
+    at_old = np.abs(levels - old) <= tolerance
+    return np.flatnonzero(at_new.any(axis=1) & at_old.any(axis=1))
+
+
+def _halves(lit: np.ndarray, upper_lit: np.ndarray, dark: np.ndarray, p99: float):
+    """The lit pixels lit by the top and by the bottom half of the projector's image (None if one is empty),
+    from a frame of the top half lit (``upper_lit``) and one of black (``dark``)."""
+    upper = lit & (upper_lit - dark > 0.5 * p99)
+    lower = lit & ~upper
+    if min(upper.sum(), lower.sum()) < 0.05 * lit.sum():
+        log.info("projector latency: the camera does not see both halves of the projector's image; "
+                 "tearing is not checked")
+        return None
+    return [upper, lower]
+
+
 def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, max_frames: int = 8,
-                    min_contrast_fraction: float = 0.03) -> LatencyResult:
+                    min_contrast_fraction: float = 0.03, check_tearing: bool = True) -> LatencyResult:
     """Measure the camera frames between ``projector.show()`` and seeing the new image.
 
     Parameters
@@ -111,12 +144,14 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
         Frames captured after each change; must exceed the latency by at least 3.
     min_contrast_fraction : float
         Smallest white-black change accepted, as a fraction of the pixel range.
+    check_tearing : bool
+        Follow the two halves of the projector's image apart (one more burst).
 
     Raises
     ------
     ScannerError
-        The camera does not see the projector, or the image never settles
-        within ``max_frames``.
+        The camera does not see the projector, the image never settles within
+        ``max_frames``, or frames capture would keep show a pattern torn.
     """
     if cycles < 1 or max_frames < 4:
         raise ValueError(f"need cycles >= 1 and max_frames >= 4, got {cycles} and {max_frames}")
@@ -126,6 +161,11 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
 
     projector.show(black)
     dark, _, _ = _burst(camera, max_frames)
+    if check_tearing:                       # the top half of the projector's image alone
+        top = black.copy()
+        top[: h // 2] = 255
+        projector.show(top)
+        upper_lit = _burst(camera, max_frames)[0][-1]
     projector.show(white)
     bright, stamps, full_scale = _burst(camera, max_frames)
     change = bright[-1] - dark[-1]
@@ -135,33 +175,56 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
                            f"projector's light (white and black frames differ by only {p99:.1f} grey "
                            f"levels), check the projector is on and the exposure is not saturated")
     lit = change > 0.5 * p99
+    parts = _halves(lit, upper_lit, dark[-1], p99) if check_tearing else None
+    regions = parts if parts is not None else [lit]
 
     per_change: list[int] = []
+    torn: list[np.ndarray] = []             # per change: the torn frames' indices
     contrasts = []
+    finals = {"white": np.array([g[r].mean() for r in regions for g in bright[-1:]])}
     for _ in range(cycles):
-        finals = {}
+        levels = {}
         for name, image in (("black", black), ("white", white)):     # the warm-up ended on white
             projector.show(image)
             grey, _, _ = _burst(camera, max_frames)
-            levels = np.array([g[lit].mean() for g in grey])
-            finals[name] = float(np.median(levels[-2:]))
-            finals[name + "_levels"] = levels
-        contrast = finals["white"] - finals["black"]
+            levels[name] = np.array([[g[r].mean() for r in regions] for g in grey])     # frames x parts
+            previous = finals.get("white" if name == "black" else "black")
+            finals[name] = np.median(levels[name][-2:], axis=0)
+            levels[name + "_old"] = previous
+        contrast = float(np.min(finals["white"] - finals["black"]))
         if contrast < 0.5 * p99:
             raise ScannerError(f"the projected white/black contrast dropped to {contrast:.1f} grey levels "
                                f"(from {p99:.1f}) during the measurement; keep the scene and lighting still "
                                f"and measure again")
         contrasts.append(contrast)
+        tolerance = _SETTLED_FRACTION * contrast
         for name in ("black", "white"):
-            k = _settled_index(finals[name + "_levels"], finals[name], _SETTLED_FRACTION * contrast)
+            k = _settled_index(levels[name], finals[name], tolerance)
             if k > max_frames - 3:
                 raise ScannerError(f"the image did not settle within {max_frames} frames after a change "
                                    f"to {name}; raise max_frames (the projector or camera is slower)")
             per_change.append(k)
+            old = levels[name + "_old"]
+            torn.append(_torn(levels[name], old, finals[name], tolerance) if parts is not None and old is not None
+                        else np.array([], int))
     projector.blank()
     frames = math.ceil(float(np.median(per_change)))
     steps = np.diff(np.asarray(stamps, dtype=float))
     period = float(np.median(steps)) if steps.size and np.median(steps) > 0 else None
-    result = LatencyResult(frames, tuple(per_change), float(np.median(contrasts)), float(lit.mean()), period)
+    vsync = getattr(projector, "vsync", None)
+    n_torn = int(sum(t.size for t in torn)) if parts is not None else None
+    late = [(i, int(k)) for i, t in enumerate(torn) for k in t if k >= frames]
+    if late:
+        raise ScannerError(
+            f"the projector shows patterns torn: {len(late)} frame(s) at or after the {frames} that capture "
+            f"discards mixed the top of one pattern with the bottom of another (vsync "
+            f"{'on' if vsync else 'off' if vsync is not None else 'unknown'}); enable vsync for the projector's "
+            f"display (the graphics driver's or compositor's setting), or set [faults] settle_frames = "
+            f"{max(per_change) + 1} in the rig file, and measure again")
+    if n_torn:
+        log.info("projector latency: %d torn frame(s) while patterns settled (vsync %s); none is kept", n_torn,
+                 vsync)
+    result = LatencyResult(frames, tuple(per_change), float(np.median(contrasts)), float(lit.mean()), period,
+                           n_torn, vsync)
     log.info("projector latency: %d frame(s) (per change %s)", frames, per_change)
     return result

@@ -83,3 +83,28 @@ def test_display_out_of_range_lists_displays(dummy_video):
 def test_resolution_other_than_the_display_setting(dummy_video):
     with pytest.raises(DeviceError, match="is set to 1024x768, not 1920x1080"):
         WindowProjector(width=1920, height=1080).open()
+
+
+def test_vsync_where_the_display_offers_it(dummy_video, monkeypatch):
+    """SDL's dummy driver has no renderer to present with vsync: the window says so and still shows."""
+    import logging
+
+    import pygame
+    records = []
+    monkeypatch.setattr(logging.getLogger("drivers.projector_window"), "warning",
+                        lambda msg, *a: records.append(msg % a))
+    with WindowProjector() as proj:
+        assert proj.vsync is False
+        proj.show(np.full((768, 1024), 7, np.uint8))
+        assert proj.read_back().max() == 7
+    assert len(records) == 1 and "no vsync" in records[0] and "tear" in records[0]
+    asked = []
+    real = pygame.display.set_mode
+
+    def set_mode(size, flags=0, depth=0, display=0, vsync=0):   # a display that offers it
+        asked.append((bool(flags & pygame.SCALED), vsync))
+        return real(size, flags & ~pygame.SCALED, display=display)
+    monkeypatch.setattr(pygame.display, "set_mode", set_mode)
+    with WindowProjector() as proj:
+        assert proj.vsync is True
+    assert asked == [(True, 1)]

@@ -7,6 +7,7 @@ import pytest
 
 from calibration.errors import ScannerError
 from drivers.camera import Camera
+from drivers.projector import Projector
 from drivers.frame import Frame
 from drivers.registry import open_rig
 from scanner.rig_calibration.projector_latency import measure_latency, settle_frames
@@ -92,3 +93,78 @@ def test_camera_that_does_not_see_the_projector(rig):
 def test_latency_beyond_max_frames_asks_for_more(rig):
     with DelayedCamera(rig.camera, 5) as cam, pytest.raises(ScannerError, match="raise max_frames"):
         measure_latency(cam, rig.projector, cycles=1, max_frames=7)
+
+
+# --- shown whole: tearing -------------------------------------------------------------------------------
+class Screen:
+    """A projector image a camera sees directly (8x smaller), ``delay`` frames late; with ``tear``, the first
+    frame showing a new pattern has its top half from the new one over the bottom half of the old one (a
+    buffer swap in the middle of a refresh); ``jitter``: changes (by number) that come one frame later."""
+
+    def __init__(self, *, delay: int = 1, tear: bool = True, jitter: tuple[int, ...] = ()):
+        self.delay, self.tear, self.jitter = delay, tear, set(jitter)
+        self.frames = 0
+        self.shown: list[tuple[int, np.ndarray]] = [(-100, np.zeros((192, 256), np.uint8))]
+
+    def image_at(self, n: int) -> np.ndarray:
+        visible = [(t, img) for k, (t, img) in enumerate(self.shown)
+                   if t + self.delay + (1 if k in self.jitter else 0) <= n]
+        t, img = visible[-1]
+        lag = self.delay + (1 if len(visible) - 1 in self.jitter else 0)
+        if self.tear and n == t + lag and len(visible) > 1:
+            old = visible[-2][1]
+            img = np.vstack([img[:96], old[96:]])
+        return img
+
+
+class ScreenProjector(Projector):
+    def __init__(self, screen: Screen):
+        super().__init__("screen projector")
+        self.screen = screen
+        self.vsync = not screen.tear
+
+    def _resolution(self):
+        return (256, 192)
+
+    def _show(self, image):
+        self.screen.shown.append((self.screen.frames, np.asarray(image)))
+
+
+class ScreenCamera(Camera):
+    def __init__(self, screen: Screen):
+        super().__init__("screen camera", exposure_s=0.01, gain=1.0)
+        self.screen = screen
+        self.rng = np.random.default_rng(0)
+
+    def _resolution(self):
+        return (32, 24)
+
+    def _capture(self, timeout_s):
+        n = self.screen.frames
+        self.screen.frames += 1
+        img = self.screen.image_at(n)[::8, ::8].astype(float) * 0.7 + 20 + self.rng.normal(0, 1, (24, 32))
+        return Frame(np.clip(img, 0, 255).astype(np.uint8), 0.01 * n, n, 0.01, 1.0)
+
+
+def test_torn_frames_while_settling_are_counted_and_not_kept():
+    screen = Screen(delay=1, tear=True)
+    with ScreenCamera(screen) as cam, ScreenProjector(screen) as proj:
+        result = measure_latency(cam, proj, cycles=2, max_frames=6)
+    assert result.frames == 2                     # the torn frame (index 1) is not counted as settled
+    assert result.torn_frames == 4 and result.vsync is False
+    assert result.quality()["torn_frames"] == 4
+
+
+def test_a_whole_pattern_has_no_torn_frames():
+    screen = Screen(delay=1, tear=False)
+    with ScreenCamera(screen) as cam, ScreenProjector(screen) as proj:
+        result = measure_latency(cam, proj, cycles=2, max_frames=6)
+    assert result.frames == 1 and result.torn_frames == 0 and result.vsync is True
+
+
+def test_a_torn_frame_that_capture_would_keep_is_an_error():
+    """One change comes a frame late: the median latency keeps its torn frame, so the check refuses."""
+    screen = Screen(delay=0, tear=True, jitter=(6,))
+    with ScreenCamera(screen) as cam, ScreenProjector(screen) as proj, \
+            pytest.raises(ScannerError, match=r"shows patterns torn: 1 frame.*vsync off.*settle_frames = 3"):
+        measure_latency(cam, proj, cycles=2, max_frames=6)
