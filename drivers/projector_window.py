@@ -32,6 +32,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import warnings
 
 import numpy as np
 
@@ -135,12 +136,22 @@ class WindowProjector(Projector):
     def _set_mode(self, pygame, size: tuple[int, int]):
         """The full-screen window, with vsync where the display offers it (else without, said once)."""
         flags = pygame.NOFRAME | pygame.FULLSCREEN
+        why = None
         try:
-            return pygame.display.set_mode(size, flags | pygame.SCALED, display=self.display, vsync=1), True
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                screen = pygame.display.set_mode(size, flags | pygame.SCALED, display=self.display, vsync=1)
+            # pygame falls back to SDL's software renderer, which cannot wait for the refresh, with a warning.
+            why = next((str(w.message) for w in caught if "renderer" in str(w.message)), None)
+            if why is None:
+                return screen, True
         except pygame.error as e:
-            log.warning("%s: the display offers no vsync here (%s); patterns may tear: the latency "
-                        "calibration checks that captured frames show one pattern whole", self.name, e)
-        return pygame.display.set_mode(size, flags, display=self.display), False
+            why, screen = str(e), None
+        log.warning("%s: the display offers no vsync here (%s); patterns may tear: the latency "
+                    "calibration checks that captured frames show one pattern whole", self.name, why)
+        if screen is None:
+            screen = pygame.display.set_mode(size, flags, display=self.display)
+        return screen, False
 
     def _close(self) -> None:
         super()._close()
