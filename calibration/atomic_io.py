@@ -1,16 +1,22 @@
 """Atomic file output: readers see the old file or the complete new one, never half of one.
 
 Used for every output the project writes (frames, range scans, meshes, reports),
-so a killed process leaves nothing that could be taken as good.
+so a killed process leaves nothing that could be taken as good. A write the
+disk refuses (full, read-only) becomes a :class:`StorageError` saying where,
+how much space is left and how to carry on (:func:`storage_error`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from calibration.errors import ScannerError
 
 
 @contextlib.contextmanager
@@ -31,6 +37,10 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
         with open(tmp_path, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp_path, path)
+    except OSError as e:
+        if e.filename is None:      # a write() the disk refused names no file: name the one being written
+            e.filename = str(path)
+        raise
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -45,3 +55,38 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+#: errno values that mean "the storage refused": no space, over quota, read-only, no permission, too big.
+STORAGE_ERRNOS = frozenset(getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EROFS", "EACCES", "EPERM",
+                                                              "EFBIG") if hasattr(errno, name))
+
+
+class StorageError(ScannerError):
+    """The disk refused a write (full, read-only, no permission); what was written before is intact."""
+
+
+def is_storage_error(e: BaseException) -> bool:
+    return isinstance(e, OSError) and e.errno in STORAGE_ERRNOS
+
+
+def storage_error(e: OSError, *, folder: str | os.PathLike | None = None, then: str | None) -> StorageError:
+    """A one-line error for a refused write under ``folder`` (default: the folder of the file it names):
+    what, where, how much space is left, and ``then`` (how to carry on once the cause is fixed; None: the
+    caller says it)."""
+    what = os.strerror(e.errno) if e.errno else str(e)
+    where = f" writing {e.filename}" if e.filename else ""
+    if folder is None:
+        folder = Path(e.filename).parent if e.filename else Path.cwd()
+    existing = Path(folder)
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    try:
+        free = f"; {shutil.disk_usage(existing).free / 1e6:.0f} MB free there"
+    except OSError:
+        free = ""
+    if e.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG):
+        fix = "free some space (or move the folder to a larger disk)"
+    else:
+        fix = "make the folder writable (or choose a writable one)"
+    return StorageError(f"{what}{where} (in {folder}{free}): {fix}" + (f", then {then}" if then else ""))

@@ -1,7 +1,8 @@
 """The ``scanner`` command line.
 
-Errors a user can fix (:class:`calibration.ScannerError`, bad options) are
-printed as one line, ``scanner: error: ...``, with exit status 2; an interrupt
+Errors a user can fix (:class:`calibration.ScannerError`, bad options, a disk
+that is full or read-only) are printed as one line, ``scanner: error: ...``,
+with exit status 2; an interrupt
 exits with 130 and says how to resume. Everything below this module logs
 instead of printing. Each subcommand lives in its own module of
 :mod:`scanner.commands`, listed in ``COMMANDS``.
@@ -59,6 +60,13 @@ def main(argv: list[str] | None = None) -> int:
         return int(commands[args.command].run(args) or 0)
     except ScannerError as e:
         print(f"scanner: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        from calibration.atomic_io import is_storage_error, storage_error
+        if not is_storage_error(e):
+            raise
+        # A write the disk refused where no stage caught it: one line, and what was written is intact.
+        print(f"scanner: error: {storage_error(e, then='run the same command again')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("scanner: interrupted; run the same command again to resume", file=sys.stderr)

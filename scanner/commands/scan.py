@@ -34,10 +34,23 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="new session folder (with --rig)")
     p.add_argument("--method", default=None, help="scan method (default: the rig file's [scan] method)")
     p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
+    p.add_argument("--recapture", type=station_list, default=(), metavar="N[,M...]",
+                   help="with --resume: capture these stations again (e.g. after a frame was damaged)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_view_options(p)
     return p
+
+
+def station_list(text: str) -> tuple[int, ...]:
+    """``3`` or ``3,7,12``: station numbers."""
+    try:
+        out = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        out = ()
+    if not out or min(out) < 0:
+        raise argparse.ArgumentTypeError(f"expected station numbers such as 3 or 3,7, got {text!r}")
+    return out
 
 
 def _resume_command(session: Path) -> str:
@@ -49,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
     if args.resume is not None and args.out is not None:
         raise ScannerError("--resume continues the session in place; drop --out")
+    if args.recapture and args.resume is None:
+        raise ScannerError("--recapture goes with --resume SESSION (it recaptures stations of that session)")
     session_path = args.resume if args.resume is not None else args.out
     from scanner.progress.terminal import shown
 
@@ -73,7 +88,8 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
     progress = not args.no_progress or args.view
     try:
         if args.resume is not None:
-            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)
+            outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress,
+                                  recapture=args.recapture)
         else:
             outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress)
     except (CaptureFault, DeviceError) as e:
@@ -105,6 +121,13 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
         print(f"scanner: interrupted during reconstruction; the capture is complete, reconstruct with: "
               f"scanner reconstruct {shlex.quote(str(session_path))}", file=sys.stderr)
         return 130
+    except OSError as e:
+        from calibration.atomic_io import is_storage_error, storage_error
+        if not is_storage_error(e):
+            raise
+        raise storage_error(e, folder=session_path, then=f"reconstruct with: scanner reconstruct "
+                                                         f"{shlex.quote(str(session_path))} (the capture is "
+                                                         f"complete and intact)") from None
     print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
           f"watertight: {result.mesh_stats.watertight})")
     return 0

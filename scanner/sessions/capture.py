@@ -14,7 +14,9 @@ Faults, and what happens:
   serial failure) is retried ``retries`` times when ``on_fault="retry"``,
   and stops the scan at once when ``on_fault="stop"``;
 * a move that ends further than ``angle_tolerance_deg`` from its target is a
-  stall.
+  stall;
+* a write the disk refuses (full, read-only: :func:`calibration.atomic_io.storage_error`)
+  stops the scan at that station, saying how much space a station takes.
 
 A scan that stops raises :class:`CaptureFault` naming the station, the frame
 and the fault; what was captured before stays valid and is not recaptured on
@@ -36,6 +38,7 @@ from typing import TypeVar
 import cv2
 import numpy as np
 
+from calibration.atomic_io import is_storage_error, storage_error
 from calibration.errors import ScannerError
 from drivers.errors import DeviceError
 from drivers.frame import Frame
@@ -257,6 +260,16 @@ def _return_to_start(rig: Rig) -> None:
                     "by hand before resuming", e)
 
 
+def _disk_full(e: OSError, session: Session) -> str:
+    """The storage error, with how much a captured station takes here."""
+    sizes = []
+    for index in session.completed_indices(verify=False)[-8:]:
+        folder = session.station_dir(index)
+        sizes.append(sum(p.stat().st_size for p in folder.iterdir() if p.is_file()))
+    per = f"; a station takes about {sum(sizes) / len(sizes) / 1e6:.1f} MB" if sizes else ""
+    return str(storage_error(e, folder=session.path, then=None)) + per
+
+
 def _first_image(session: Session, record: StationRecord) -> np.ndarray:
     """The station's first frame (for a live view: the white frame of structured light), as stored."""
     return read_8bit(session.station_dir(record.index) / record.frames[0].file)
@@ -303,10 +316,15 @@ def capture_session(session: Session, rig: Rig, method: ScanMethod, *, policy: F
                   enabled=progress) as bar:
             for st in todo:
                 bar.update(station=st.index, angle_deg=st.angle_deg)
-                record = cap.station(st)
-                summary.captured.append(st.index)
-                if after_station is not None:
-                    after_station(record)
+                try:
+                    record = cap.station(st)
+                    summary.captured.append(st.index)
+                    if after_station is not None:
+                        after_station(record)
+                except OSError as e:
+                    if not is_storage_error(e):
+                        raise
+                    raise CaptureFault(f"station {st.index}: {_disk_full(e, session)}", station=st.index) from None
                 bar.advance()
                 artifact("frame", functools.partial(_first_image, session, record), enabled=progress,
                          station=st.index, angle_deg=record.angle_deg)

@@ -289,9 +289,7 @@ class Session:
                                    f"--from-stage poses'), or scan again keeping them (--keep-frames all)")
             data = path.read_bytes() if path.exists() else b""
             if hashlib.sha256(data).hexdigest() != f.sha256:
-                raise ScannerError(f"frame {path} is missing or does not match its checksum; recapture the "
-                                   f"station: delete {folder / 'station.json'} and run "
-                                   f"'scanner scan --resume {self.path}'")
+                raise self._damaged(index, path)
             img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
             if img.ndim == 3:
                 img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
@@ -305,6 +303,26 @@ class Session:
         if len(shapes) != 1:
             raise ScannerError(f"the frames of station {index} differ in size {sorted(shapes)}; recapture it")
         return np.stack(images)
+
+    def damaged_stations(self) -> list[int]:
+        """Captured stations whose frame files are missing or changed since capture (checksums)."""
+        return [s.index for s in self.stations if self.read_record(s.index) is not None
+                and self.record_problems(s.index)]
+
+    def _damaged(self, index: int, path: Path) -> ScannerError:
+        """The error for a frame that fails its checksum: it and every other damaged station, and the way out."""
+        what = "missing" if not path.exists() else "changed since it was captured (its checksum differs)"
+        stations = sorted(set(self.damaged_stations()) | {index})
+        others = f"; damaged stations: {', '.join(map(str, stations))}" if stations != [index] else ""
+        return ScannerError(f"frame {path} of station {index} is {what}{others}; recapture "
+                            f"{'them' if others else 'it'} with: scanner scan --resume {self.path} "
+                            f"--recapture {','.join(map(str, stations))}")
+
+    def invalidate(self, index: int) -> None:
+        """Mark station ``index`` for capturing again (its record goes; its frames go when it is recaptured)."""
+        if not 0 <= index < len(self.stations):
+            raise ScannerError(f"{self.path} has stations 0..{len(self.stations) - 1}, not {index}")
+        self.record_path(index).unlink(missing_ok=True)
 
     @property
     def frames_removed(self) -> bool:

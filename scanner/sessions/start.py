@@ -29,13 +29,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.atomic_io import write_text_atomic
+from calibration.atomic_io import is_storage_error, storage_error, write_text_atomic
 from calibration.errors import ScannerError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.methods import ScanMethod, Station, get_method
-from scanner.sessions.capture import CaptureSummary, FaultPolicy, capture_session
+from scanner.sessions.capture import CaptureFault, CaptureSummary, FaultPolicy, capture_session
 from scanner.sessions.folder import Manifest, Session, StationRecord
 from scanner.sessions.rig_file import RigFile, build_rig, load_rig_file, parse_rig_file
 
@@ -120,8 +120,14 @@ def _ground_truth(session: Session, rig: Rig):
 
 
 def _capture(session: Session, rig: Rig, method: ScanMethod, policy: FaultPolicy, progress: bool) -> CaptureSummary:
-    return capture_session(session, rig, method, policy=policy, progress=progress,
-                           after_station=_ground_truth(session, rig))
+    try:
+        hook = _ground_truth(session, rig)
+    except OSError as e:
+        if not is_storage_error(e):
+            raise
+        raise CaptureFault(f"before station 0: {storage_error(e, folder=session.path, then=None)}",
+                           station=0) from None
+    return capture_session(session, rig, method, policy=policy, progress=progress, after_station=hook)
 
 
 def _with_calibrated_response(method: ScanMethod, calibration) -> ScanMethod:
@@ -157,7 +163,13 @@ def start_scan(rig_path: str | Path, out: str | Path, *, method: str | None = No
                                f"the rig ('scanner calibrate ...') and set calibration = \"FILE.json\" in it")
         scan_method = _with_calibrated_response(scan_method, rig.calibration)
         manifest = _manifest(rig, rig_file, scan_method, views)
-        session = Session.create(out, manifest, rig.calibration)
+        try:
+            session = Session.create(out, manifest, rig.calibration)
+        except OSError as e:
+            if not is_storage_error(e):
+                raise
+            raise storage_error(e, folder=out if out.exists() else out.parent,
+                                then="start the scan again") from None
         summary = _capture(session, rig, scan_method, rig_file.faults, progress)
     return ScanOutcome(session, summary)
 
@@ -186,9 +198,14 @@ def _plain(station: Station) -> Station:
 
 
 def resume_scan(path: str | Path, *, method: str | None = None, views: int | None = None,
-                progress: bool = True, rig: Rig | None = None) -> ScanOutcome:
-    """Capture the stations of session ``path`` that are not complete (``rig``: as for :func:`start_scan`)."""
+                progress: bool = True, rig: Rig | None = None, recapture: tuple[int, ...] = ()) -> ScanOutcome:
+    """Capture the stations of session ``path`` that are not complete (``rig``: as for :func:`start_scan`);
+    ``recapture``: stations captured again although complete (e.g. a frame damaged after capture)."""
     session = Session(path)
+    for index in recapture:
+        session.invalidate(index)
+    if recapture:
+        log.info("stations %s will be captured again", list(recapture))
     m = session.manifest
     if method is not None and method != m.method:
         raise ScannerError(f"{path} was captured with method {m.method!r}, not {method!r}; resume without "
