@@ -10,7 +10,7 @@ from scanner.commands.args import int_at_least, name_values, positive_float
 from scanner.commands.view import add_view_options, live_view
 
 NAME = "demo"
-METHODS = ("gray", "phase", "colour", "laser")
+METHODS = ("gray", "phase", "colour", "laser", "active-stereo", "sl-stereo")
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -33,7 +33,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="object mesh (PLY, OBJ or STL, in metres); default: a built-in object")
     demo.add_argument("--up", choices=("z", "y"), default="z", help="the mesh's up axis (default z)")
     demo.add_argument("--method", type=_methods, default=("gray",), metavar="M[,M...]|all",
-                      help="scan method(s): gray (default), phase, colour, laser, a comma-separated list or "
+                      help="scan method(s): gray (default), phase, colour, laser, active-stereo, sl-stereo, a list or "
                            "all; several give a comparison table")
     demo.add_argument("--views", type=int_at_least(3), default=None,
                       help="turntable stops (default 16; 180 for the laser)")
@@ -58,6 +58,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                            "frames that colour them and each calibration view's white frame; enough to resume "
                            "and to reprocess from the range scans), all (to decode again with other options), "
                            "none")
+    demo.add_argument("--passes", type=int_at_least(1), default=1,
+                      help="turntable passes (default 1); from the second on the simulated operator lays the "
+                           "object down, and the passes are registered to each other and fused, underside "
+                           "included, without closing the bottom on the platform")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
@@ -88,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
                           rig_options=name_values(args.rig_option, option="--rig-option"),
                           method_options=name_values(args.method_option, option="--method-option"),
                           register=False if args.no_registration else None, true_calibration=args.true_calibration,
-                          quick=args.quick, keep_frames=args.keep_frames)
+                          quick=args.quick, keep_frames=args.keep_frames, passes=args.passes)
     with live_view(args, args.out), shown(not args.no_progress):
         report = run_demo(options)
         _print_summary(args, report)
