@@ -1,0 +1,43 @@
+"""Long sessions keep memory bounded and stream their frames to disk: ``benchmarks/long_run.py`` at a smaller size.
+
+The benchmark's full run (720 laser stations, 200 structured-light views) is in the README; this runs
+the same code on 120 laser stations and 16 structured-light views at the same resolutions, capture
+only, and checks the bound the issue asks for (peak RSS grows by less than 10 % from the first
+quarter of the stations to the end, and by less than half of what keeping the frames in memory
+would add), that every station's frames are on disk when the next starts,
+and the disk per station within 2x of the figures the README quotes.
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.paths import ROOT
+
+#: Frame bytes per station of the benchmark's full run (README, benchmarks/README.md): laser at 160 px
+#: (three PNGs), Gray code at 96 px (42 PNGs).
+README_FRAME_BYTES = {"laser": 38_700, "sl": 218_700}
+
+
+@pytest.mark.slow
+def test_long_sessions_keep_memory_bounded_and_stream_frames_to_disk(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "long_run.py"), "--laser-stations", "120",
+                          "--sl-views", "16", "--no-reconstruct", "--keep", str(tmp_path)],
+                         capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["bounded_capture"] is True and result["bounded_reconstruction"] is None
+    for kind, stations in (("laser", 120), ("sl", 16)):
+        r = result[kind]
+        assert r["stations"] == stations
+        quarters = r["capture"]["peak_rss_mb_per_quarter"]
+        assert len(quarters) == 4 and max(quarters[1:]) < 1.10 * quarters[0], (kind, quarters)
+        # Sharper than 10 % of a process that holds numpy, OpenCV and Open3D: the growth stays under half
+        # of what the frames captured after the first quarter would take if they were kept in memory.
+        kept = 0.75 * stations * r["raw_frame_bytes_per_station"] / 2**20
+        assert r["capture"]["rss_growth_q1_to_end_mb"] < 0.5 * kept, (kind, r["capture"], kept)
+        assert [s["on_disk"] for s in r["streamed_to_disk"]] == [s["done"] for s in r["streamed_to_disk"]]
+        assert len(r["streamed_to_disk"]) == 4
+        assert 0.5 < r["frame_bytes_per_station"] / README_FRAME_BYTES[kind] < 2.0, (kind, r)
