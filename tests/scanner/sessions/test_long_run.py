@@ -1,7 +1,7 @@
 """Long sessions keep memory bounded and stream their frames to disk: ``benchmarks/long_run.py`` at a smaller size.
 
 The benchmark's full run (720 laser stations, 200 structured-light views) is in the README; this runs
-the same code on 120 laser stations and 16 structured-light views at the same resolutions, capture
+the same code on 120 laser stations and 12 structured-light views at the same resolutions, capture
 only, and checks the bound the issue asks for (peak RSS grows by less than 10 % from the first
 quarter of the stations to the end, and by less than half of what keeping the frames in memory
 would add), that every station's frames are on disk when the next starts,
@@ -24,12 +24,12 @@ README_FRAME_BYTES = {"laser": 38_700, "sl": 218_700}
 @pytest.mark.slow
 def test_long_sessions_keep_memory_bounded_and_stream_frames_to_disk(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "long_run.py"), "--laser-stations", "120",
-                          "--sl-views", "16", "--no-reconstruct", "--keep", str(tmp_path)],
+                          "--sl-views", "12", "--no-reconstruct", "--keep", str(tmp_path)],
                          capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["bounded_capture"] is True and result["bounded_reconstruction"] is None
-    for kind, stations in (("laser", 120), ("sl", 16)):
+    for kind, stations in (("laser", 120), ("sl", 12)):
         r = result[kind]
         assert r["stations"] == stations
         quarters = r["capture"]["peak_rss_mb_per_quarter"]

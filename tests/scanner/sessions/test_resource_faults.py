@@ -74,12 +74,13 @@ def test_a_disk_that_refuses_during_capture_stops_the_scan_and_it_resumes(tmp_pa
     session = Session(tmp_path / "S")
     assert session.completed_indices() == [0] and session.validate() == []
     refuse(None)                                     # space freed / the folder writable again
-    assert main(["scan", "--resume", str(tmp_path / "S"), "--no-progress"]) == 0
+    reconstruct = [] if error == errno.ENOSPC else ["--no-reconstruct"]     # once is enough
+    assert main(["scan", "--resume", str(tmp_path / "S"), "--no-progress", *reconstruct]) == 0
     assert Session(tmp_path / "S").completed_indices() == [0, 1, 2]
-    assert (tmp_path / "S" / "mesh.ply").exists()
+    assert (tmp_path / "S" / "mesh.ply").exists() == (not reconstruct)
 
 
-def test_a_full_disk_during_reconstruction(tmp_path, refuse, capsys):
+def test_a_full_then_read_only_disk_during_reconstruction(tmp_path, refuse, capsys):
     rig = write_rig(tmp_path)
     refuse(errno.ENOSPC, os.sep + "scans")
     assert main(["scan", "--rig", str(rig), "--out", str(tmp_path / "S"), "--no-progress"]) == 2
@@ -88,7 +89,14 @@ def test_a_full_disk_during_reconstruction(tmp_path, refuse, capsys):
     assert "capture is complete" in line
     assert Session(tmp_path / "S").completed_indices() == [0, 1, 2]
     assert main(["reconstruct", str(tmp_path / "S"), "--no-progress"]) == 2      # still full
-    assert "run the same command again" in one_line(capsys)
+    line = one_line(capsys)
+    assert "run the same command again" in line and f"writing {tmp_path / 'S' / 'scans'}" in line
+    assert f"(in {tmp_path / 'S'}" in line and "MB free there" in line
+    refuse(errno.EROFS, str(tmp_path / "S"))                                    # then read-only
+    assert main(["reconstruct", str(tmp_path / "S"), "--no-progress"]) == 2
+    assert re.search(r"Read-only file system writing .*: make the folder writable .*run the same command again",
+                     one_line(capsys))
+    assert Session(tmp_path / "S").validate() == []
     refuse(None)
     assert main(["reconstruct", str(tmp_path / "S"), "--no-progress"]) == 0
     assert (tmp_path / "S" / "mesh.ply").exists()
