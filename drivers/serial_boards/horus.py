@@ -266,7 +266,7 @@ class HorusBoard(SerialBoard):
 
         ``data_lines``: how many data lines the command prints (None: any number, up to a limit).
         """
-        self._conn.discard_input()
+        self._discard_stale(f"sending {text!r}")
         self._conn.send(text)
         data: list[str] = []
         limit = _MAX_LINES if data_lines is None else data_lines
@@ -301,7 +301,7 @@ class HorusBoard(SerialBoard):
 
     def _status_report(self) -> tuple[str, str]:
         """(state word, the rest) of a real-time status report such as ``<Idle,MPos:...>``."""
-        self._conn.discard_input()
+        self._discard_stale("asking for its status")
         self._conn.send_bytes(b"?", doing="asking for its status")
         for _ in range(4):
             line = self._conn.read_line(waiting_for="a status report").strip()
@@ -317,6 +317,14 @@ class HorusBoard(SerialBoard):
             raise self._reset_itself(f"({line!r})")
         raise DeviceError(f"unexpected status report {line!r} from the Horus board on {self.port}: a wrong "
                           f"baud rate or electrical noise? Check the cable, then resume the session")
+
+    def _discard_stale(self, doing: str) -> None:
+        """Drop unread input before a command, but not a reset: a banner or an alarm line in it means the
+        board rebooted (or was reset) since its last reply, even if the line that said so went unread."""
+        text = self._conn.discard_input().decode("ascii", errors="replace")
+        for line in text.splitlines():
+            if _BANNER_RE.search(line) or line.strip().startswith("ALARM:"):
+                raise self._reset_itself(f"before {doing} ({line.strip()!r})")
 
     def _reset_itself(self, detail: str) -> DeviceError:
         """The board rebooted (brown-out, watchdog) or raised an alarm: its step count no longer says where
@@ -372,16 +380,16 @@ class HorusBoard(SerialBoard):
             return                                  # the same step: the board would not move
         expected_s = move_duration_s(distance, self.feed_deg_s, self.board_acceleration_deg_s2)
         budget_s = 1.25 * expected_s + self.stall_margin_s
-        self._pos_deg = None                        # unknown until the board reports it again
+        start_deg, self._pos_deg = self._pos_deg, None      # unknown until the board reports it again
         try:
             # 'ok' comes when the move is queued (0.2) or when it has ended (0.1-style firmwares).
             self._command(f"G1X{_num(target)}", timeout_s=self._conn.timeout_s + budget_s)
-            self._wait_idle(angle_deg, expected_s, budget_s)
+            self._wait_idle(start_deg, angle_deg, expected_s, budget_s)
         except DeviceTimeoutError:
             self._needs_reset = True
             raise
 
-    def _wait_idle(self, angle_deg: float, expected_s: float, budget_s: float) -> None:
+    def _wait_idle(self, start_deg: float, angle_deg: float, expected_s: float, budget_s: float) -> None:
         doing = f"the turntable moved to {angle_deg:g} deg"
         waited_s, wait_s, t0 = 0.0, 0.0, self._conn.now_s()
         while True:
@@ -393,7 +401,7 @@ class HorusBoard(SerialBoard):
             waited_s = max(waited_s + wait_s, self._conn.now_s() - t0)
             state, rest = self._status_report()
             if state == "Idle":
-                self._arrived(angle_deg, self._sign * self._machine_deg(rest))
+                self._arrived(start_deg, angle_deg, self._sign * self._machine_deg(rest))
                 log.debug("%s: move to %g deg done after %.2f s (expected %.2f s)", self.name, angle_deg,
                           waited_s, expected_s)
                 return
@@ -409,12 +417,20 @@ class HorusBoard(SerialBoard):
                     f"the board first and continues from where the turntable stopped (or close and reopen it)")
             wait_s = max(expected_s - waited_s, self.poll_s) if wait_s == 0.0 else self.poll_s
 
-    def _arrived(self, angle_deg: float, reported_deg: float) -> None:
-        """Take the board's count as the position, if it is the target's step; else it did not get there."""
+    def _arrived(self, start_deg: float, angle_deg: float, reported_deg: float) -> None:
+        """Take the board's count as the position, if it is the target's step; else it did not get there.
+
+        A count between the start and the target is where a reset (ours or another program's) stopped
+        the steppers; one outside that span cannot come from this move: the board rebooted and counts
+        from 0 again, so the position is lost.
+        """
         steps_per_turn = 360.0 * self.steps_per_deg
         step = 360.0 / steps_per_turn
         reported_deg = round(reported_deg * steps_per_turn / 360.0) * 360.0 / steps_per_turn   # MPos: 3 decimals
         if abs(reported_deg - angle_deg) > 0.5 * step + 1e-9:
+            if not min(start_deg, angle_deg) - step <= reported_deg <= max(start_deg, angle_deg) + step:
+                raise self._reset_itself(f"during the move to {angle_deg:g} deg (it counts {reported_deg:.3f} "
+                                         f"deg, outside the move from {start_deg:g} deg)")
             self._pos_deg = reported_deg
             raise DeviceError(f"the Horus board on {self.port} stopped at {reported_deg:.3f} deg, not at "
                               f"{angle_deg:.3f} deg: was it reset or sent another move? Re-home the turntable "

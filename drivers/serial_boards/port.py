@@ -163,16 +163,20 @@ class SerialConnection:
         except (serial.SerialException, OSError) as e:
             raise self._lost(e, doing or f"sending {data!r}") from None
 
-    def discard_input(self) -> None:
-        """Drop whatever was received and not read yet (stale replies)."""
+    def discard_input(self) -> bytes:
+        """Drop whatever was received and not read yet (stale replies); returns it, so that a driver can
+        tell a stale reply from a line that matters (a board's reset banner)."""
         ser = self._port_or_raise()
         try:
+            waiting = ser.in_waiting
+            stale = bytes(self._buffer) + (ser.read(waiting) if waiting else b"")
             ser.reset_input_buffer()
         except (serial.SerialException, OSError) as e:
             raise self._lost(e, "clearing its input") from None
-        if self._buffer:
-            log.debug("%s: discarded %r", self.label, bytes(self._buffer))
+        if stale:
+            log.debug("%s: discarded %r", self.label, stale)
         self._buffer.clear()
+        return stale
 
     def _pop_line(self) -> str | None:
         i = self._buffer.find(b"\n")

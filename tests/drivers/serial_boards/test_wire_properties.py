@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import event, given, settings  # noqa: E402
-from hypothesis.errors import InvalidArgument  # noqa: E402
+from hypothesis import event, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from hypothesis.errors import InvalidArgument  # noqa: E402
 
 from calibration.errors import ScannerError  # noqa: E402
 from drivers.errors import DeviceError  # noqa: E402
@@ -255,8 +255,19 @@ def run(s: Scenario) -> None:
 EXAMPLES = 4 * settings().max_examples
 
 
+#: Found by the ``long`` profile: a reboot during a move whose banner arrives behind a truncated 'ok' (so
+#: the driver's next command drops it unread), once landing on the target's step (1 -> 0 deg: the
+#: rebooted count 0 looks like arrival) and once off it (1 -> 2 deg: the count 0 was kept as the angle).
+_BANNER_BEHIND_A_TRUNCATED_OK = [
+    Scenario("horus", "0.2", [FaultPlan("garbage", after=0, data=b"\x00"), FaultPlan("truncate", after=9, at=0.5),
+                              FaultPlan("reset", move=2, at=0.5)], targets, [0], False)
+    for targets in ([1.0, 0.0], [1.0, 2.0])]
+
+
 @settings(max_examples=EXAMPLES)
 @given(scenarios("horus"))
+@example(_BANNER_BEHIND_A_TRUNCATED_OK[0])
+@example(_BANNER_BEHIND_A_TRUNCATED_OK[1])
 def test_horus_driver_on_a_faulty_wire(s):
     run(s)
 
