@@ -32,6 +32,7 @@ from scanner.fusion.weights import WeightOptions, fusion_weights
 from scanner.geometry.range_scan import RangeScan
 from scanner.io.srgb import linear_to_srgb8
 from scanner.progress.events import task
+from scanner.registration.alignment_cache import AlignmentCache
 from scanner.registration.multiview import RegistrationOptions, RegistrationResult, register_views
 
 log = logging.getLogger(__name__)
@@ -103,13 +104,14 @@ class Reconstruction:
     colours: np.ndarray | None = None   # (V, 3) uint8 sRGB, when the scans had colour
 
 
-def register(session: Path, scans: list[RangeScan], options: ReconstructOptions) -> RegistrationResult | None:
-    """Stage 2: refine the view poses; writes ``poses.json``."""
+def register(session: Path, scans: list[RangeScan], options: ReconstructOptions, *,
+             cache: AlignmentCache | None = None) -> RegistrationResult | None:
+    """Stage 2: refine the view poses; writes ``poses.json``. ``cache``: alignments computed before."""
     if options.registration is None:
         poses = [s.turntable_from_camera for s in scans]
         result = None
     else:
-        result = register_views(scans, options=options.registration)
+        result = register_views(scans, options=options.registration, cache=cache)
         poses = result.poses
     write_text_atomic(session / "poses.json", json.dumps(
         {"frame": "turntable_from_camera per view", "poses": [np.asarray(p).tolist() for p in poses]}, indent=1))
