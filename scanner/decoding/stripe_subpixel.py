@@ -118,6 +118,7 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
     if isinstance(frames, np.ndarray) and frames.ndim == 3:
         stack = frames
         table = np.array([(by_name[f"{axis}_bit{b}"], by_name[f"{axis}_bit{b}_inv"]) for b in bits], np.int64)
+        table = table.reshape(-1, 2)     # (0, 2) when the sequence has no bits on this axis (rows = false)
     else:                               # a list: only the needed frames, stacked
         names = [n for b in bits for n in (f"{axis}_bit{b}", f"{axis}_bit{b}_inv")]
         stack = np.stack([np.asarray(frames[by_name[n]]) for n in names])
