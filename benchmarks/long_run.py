@@ -148,11 +148,14 @@ def disk_bytes(folder: Path) -> int:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
 
 
-def run_one(kind: str, views: int, width: int, reconstruct: bool, top: Path) -> dict:
-    """One session in this process: capture (and reconstruct) it, sampling memory."""
+def run_one(kind: str, views: int, width: int, reconstruct: bool, top: Path, *, stream: bool = False) -> dict:
+    """One session in this process: capture (and reconstruct) it, sampling memory. ``stream``: as
+    ``scanner scan`` does by default, each station is reconstructed in a worker during the capture
+    (methods with independent stations; the capture's quarters then include what the worker holds)."""
     from scanner.progress.events import subscribed
     from scanner.sessions.reconstruct import reconstruct_session
     from scanner.sessions.start import start_scan
+    from scanner.sessions.streaming import StreamingReconstruction
 
     rig = top / f"{kind}.toml"
     rig.write_text(RIGS[kind].format(views=views, width=width))
@@ -162,10 +165,14 @@ def run_one(kind: str, views: int, width: int, reconstruct: bool, top: Path) -> 
     try:
         with subscribed(sampler):
             t = time.perf_counter()
-            outcome = start_scan(rig, out, progress=True)
+            streamer = (lambda session: StreamingReconstruction(session, progress=True)) if stream else None
+            outcome = start_scan(rig, out, progress=True, stream=streamer if reconstruct else None)
             capture_s = time.perf_counter() - t
             n = len(outcome.session.stations)
             result = {"kind": kind, "stations": n, "camera_width": width, "rss_before_capture_mb": start_rss,
+                      "streamed_reconstruction": bool(outcome.streaming is not None
+                                                      and outcome.streaming.enabled),
+                      "frame_format": outcome.session.manifest.frame_format,
                       "capture_s": capture_s, "stations_per_s": n / capture_s,
                       "frame_bytes_per_station": disk_bytes(out / "frames") / n,
                       "session_bytes_per_station": disk_bytes(out) / n,
@@ -177,9 +184,13 @@ def run_one(kind: str, views: int, width: int, reconstruct: bool, top: Path) -> 
                       "capture": quarters(sampler.samples["capture"])}
             if reconstruct:
                 t = time.perf_counter()
-                rec = reconstruct_session(outcome.session, progress=True)
+                if outcome.streaming is not None:
+                    rec = outcome.streaming.finish()        # range scans were made during the capture
+                else:
+                    rec = reconstruct_session(outcome.session, progress=True)
                 result["reconstruct_s"] = time.perf_counter() - t
-                result["range_scans"] = quarters(sampler.samples["range_scans"])
+                if not result["streamed_reconstruction"]:
+                    result["range_scans"] = quarters(sampler.samples["range_scans"])
                 result["mesh_triangles"] = len(rec.triangles)
                 result["session_bytes_per_station_after_reconstruction"] = disk_bytes(out) / n
     finally:
@@ -195,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--laser-width", type=int, default=160)
     p.add_argument("--sl-width", type=int, default=96)
     p.add_argument("--no-reconstruct", action="store_true")
+    p.add_argument("--stream", action="store_true",
+                   help="reconstruct each station during the capture, as 'scanner scan' does by default")
     p.add_argument("--only", choices=tuple(RIGS), default=None)
     p.add_argument("--keep", type=Path, default=None, help="keep the sessions in this folder")
     p.add_argument("--child", choices=tuple(RIGS), default=None, help=argparse.SUPPRESS)
@@ -205,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.child is not None:
             views = args.laser_stations if args.child == "laser" else args.sl_views
             width = args.laser_width if args.child == "laser" else args.sl_width
-            print(json.dumps(rounded(run_one(args.child, views, width, not args.no_reconstruct, top))))
+            print(json.dumps(rounded(run_one(args.child, views, width, not args.no_reconstruct, top,
+                                             stream=args.stream))))
             return 0
         results = {}
         for kind in [args.only] if args.only else [k for k in RIGS if (args.laser_stations if k == "laser"
@@ -214,8 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             cmd = [sys.executable, __file__, "--child", kind, "--laser-stations", str(args.laser_stations),
                    "--sl-views", str(args.sl_views), "--laser-width", str(args.laser_width),
                    "--sl-width", str(args.sl_width), "--keep", str(top)]
-            if args.no_reconstruct:
-                cmd.append("--no-reconstruct")
+            cmd += ["--no-reconstruct"] * args.no_reconstruct + ["--stream"] * args.stream
             out = subprocess.run(cmd, capture_output=True, text=True)
             if out.returncode != 0:
                 sys.stderr.write(out.stderr)
@@ -228,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         runs = [r for k, r in results.items() if k in RIGS]
         results["bounded_capture"] = all(r.get("capture", {}).get("rss_growth_q1_to_end", 1.0) < 0.10 for r in runs)
         results["bounded_reconstruction"] = (None if args.no_reconstruct else all(
-            r.get("range_scans", {}).get("rss_growth_q1_to_end", 1.0) < 0.10 for r in runs))
+            r["capture" if r.get("streamed_reconstruction") else "range_scans"].get("rss_growth_q1_to_end", 1.0)
+            < 0.10 for r in runs if "error" not in r) and all("error" not in r for r in runs))
         print(json.dumps(results))
         return 0 if results["bounded_capture"] and results["bounded_reconstruction"] is not False else 1
     finally:
