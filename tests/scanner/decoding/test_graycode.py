@@ -107,3 +107,15 @@ def test_12_bit_frames_in_16_bit_images_decode_like_8_bit_ones():
     d12 = decode_gray_code(frames12, seq)
     assert d8.column_valid.all()
     assert np.array_equal(d12.column_valid, d8.column_valid) and np.array_equal(d12.column, d8.column)
+
+
+def test_a_sequence_without_rows_refines_columns_and_leaves_rows_unrefined():
+    """rows = false: the row axis has no bits, so its (empty) bit table must still be (0, 2) for the kernel."""
+    seq = gray_code_sequence(64, 32, rows=False)
+    frames = np.stack(seq.images())
+    d = decode_gray_code(frames, seq)
+    px, refined = refine_stripes(d.column, d.column_valid, frames, seq, axis="col")
+    assert refined.any() and np.isfinite(px[d.column_valid]).all()
+    py, refined_rows = refine_stripes(np.zeros_like(d.column), np.zeros_like(d.column_valid), frames, seq,
+                                      axis="row")
+    assert not refined_rows.any() and np.isnan(py).all()
