@@ -7,8 +7,8 @@ import pytest
 
 from calibration.errors import ScannerError
 from drivers.camera import Camera
-from drivers.projector import Projector
 from drivers.frame import Frame
+from drivers.projector import Projector
 from drivers.registry import open_rig
 from scanner.rig_calibration.projector_latency import measure_latency, settle_frames
 
