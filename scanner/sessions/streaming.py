@@ -27,6 +27,7 @@ streamed (``ScanMethod.independent_stations``); they reconstruct after the captu
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import threading
@@ -98,6 +99,7 @@ class StreamingReconstruction:
         m = session.manifest
         self.volume = WorkingVolume(radius_m=m.working_radius_m, height_m=m.working_height_m)
         self.views = len(m.stations)
+        self.first_index = m.stations[0].index if m.stations else 0
         self.cache = AlignmentCache()
         self.scans: dict[int, list[MethodScan]] = {}
         self.per_view: dict[str, list[float]] = {}
@@ -144,7 +146,9 @@ class StreamingReconstruction:
                     self.per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
                     for k, v in ms.timings_s.items():
                         self.per_view.setdefault(k, []).append(v)
-                made.append(ms)
+                # Only the first station's intermediate maps are kept (the reconstruction reports them);
+                # the others' would make the memory grow with every station of a long capture.
+                made.append(ms if station.index == self.first_index else dataclasses.replace(ms, products=None))
                 bar.advance(scan=ms.label, points=ms.scan.count)
                 artifact("decoded_map", functools.partial(decoded_preview, ms), enabled=self.progress,
                          label=ms.label)
