@@ -17,8 +17,8 @@ import pytest
 from tests.paths import ROOT
 
 #: Frame bytes per station of the benchmark's full run (README, benchmarks/README.md): laser at 160 px
-#: (three PNGs), Gray code at 96 px (42 PNGs).
-README_FRAME_BYTES = {"laser": 38_700, "sl": 218_700}
+#: (three frames), Gray code at 96 px (42 frames), Zstandard TIFF.
+README_FRAME_BYTES = {"laser": 34_900, "sl": 219_900}
 
 
 @pytest.mark.slow
