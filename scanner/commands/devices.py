@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 from dataclasses import asdict
 
@@ -27,11 +29,31 @@ def format_table(devices) -> str:
     return "\n".join("  ".join(r[i].ljust(widths[i]) for i in range(3)) + "  " + r[3] for r in rows)
 
 
+@contextlib.contextmanager
+def _native_output_to_stderr():
+    """Send what native libraries print to the process's stdout (depthai logs a warning there when it
+    is imported without USB access) to stderr, so that stdout holds only the listing (``--json``)."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:                 # no file descriptor 1: nothing to protect
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def run(args: argparse.Namespace, *, sources=None) -> int:
     from drivers.discovery import list_devices
 
     notes: list[str] = []
-    devices = list_devices(sources=sources, notes=notes)
+    with _native_output_to_stderr():
+        devices = list_devices(sources=sources, notes=notes)
     if args.json:
         print(json.dumps([asdict(d) for d in devices], indent=1))
     elif not devices:
