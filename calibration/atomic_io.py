@@ -75,7 +75,8 @@ def storage_error(e: OSError, *, folder: str | os.PathLike | None = None, then: 
     what, where, how much space is left, and ``then`` (how to carry on once the cause is fixed; None: the
     caller says it)."""
     what = os.strerror(e.errno) if e.errno else str(e)
-    where = f" writing {e.filename}" if e.filename else ""
+    full = e.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG)
+    where = (f" writing {e.filename}" if full or e.errno == errno.EROFS else f": {e.filename}") if e.filename else ""
     if folder is None:
         folder = Path(e.filename).parent if e.filename else Path.cwd()
     existing = Path(folder)
@@ -85,8 +86,10 @@ def storage_error(e: OSError, *, folder: str | os.PathLike | None = None, then: 
         free = f"; {shutil.disk_usage(existing).free / 1e6:.0f} MB free there"
     except OSError:
         free = ""
-    if e.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG):
+    if full:
         fix = "free some space (or move the folder to a larger disk)"
-    else:
+    elif e.errno == errno.EROFS:
         fix = "make the folder writable (or choose a writable one)"
+    else:                           # EACCES, EPERM: a file or folder this user may not write (or read)
+        fix = "check its permissions (or choose a folder you may write to)"
     return StorageError(f"{what}{where} (in {folder}{free}): {fix}" + (f", then {then}" if then else ""))

@@ -26,7 +26,7 @@ from calibration import frames
 from calibration.atomic_io import atomic_path
 from calibration.errors import ScannerError
 from scanner import __version__
-from scanner.io.mesh import Mesh
+from scanner.io.mesh import Mesh, file_mesh
 from scanner.io.srgb import linear_to_srgb8, srgb8_to_linear
 
 _MAGIC, _JSON, _BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
@@ -87,6 +87,13 @@ def write_glb(path: str | os.PathLike, mesh: Mesh, *, unit: str = "m") -> None:
 
 
 def _node_matrix(node: dict) -> np.ndarray:
+    m = _node_transform(node)
+    if not np.isfinite(m).all() or np.abs(m).max() > 1e12:
+        raise ValueError(f"a node's transform is not finite: {m.tolist()}")
+    return m
+
+
+def _node_transform(node: dict) -> np.ndarray:
     if "matrix" in node:
         return np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T   # column-major in the file
     x, y, z, w = node.get("rotation", (0.0, 0.0, 0.0, 1.0))
@@ -106,6 +113,12 @@ class _Reader:
     def fail(self, what: str) -> ScannerError:
         return ScannerError(f"cannot read glTF {self.path}: {what}")
 
+    def natural(self, value, what: str) -> int:
+        """``value`` if it is a whole number >= 0 (JSON may hold anything)."""
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise self.fail(f"{what} {value!r} is not a whole number >= 0")
+        return value
+
     def accessor(self, index: int) -> np.ndarray:
         a = self.doc["accessors"][index]
         if "sparse" in a:
@@ -117,18 +130,29 @@ class _Reader:
             raise self.fail("its data is in an external file; give the .glb with embedded data")
         dtype = np.dtype(_COMPONENT[a["componentType"]])
         width = _WIDTH[a["type"]]
-        start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
-        stride = view.get("byteStride") or dtype.itemsize * width
-        count = a["count"]
+        start = self.natural(view.get("byteOffset", 0), "byteOffset") + self.natural(a.get("byteOffset", 0),
+                                                                                      "byteOffset")
+        stride = self.natural(view.get("byteStride") or dtype.itemsize * width, "byteStride")
+        count = self.natural(a["count"], "count")
+        if stride < dtype.itemsize * width:
+            raise self.fail(f"accessor {index}'s byteStride {stride} is shorter than one element")
         need = start + stride * max(count - 1, 0) + dtype.itemsize * width
         if count and need > len(self.blob):
             raise self.fail(f"accessor {index} runs past the end of the binary chunk; the file is truncated")
         raw = np.frombuffer(self.blob, np.uint8, count=need - start if count else 0, offset=start)
         rows = np.lib.stride_tricks.as_strided(raw, shape=(count, dtype.itemsize * width), strides=(stride, 1))
-        values = np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
+        with np.errstate(invalid="ignore"):         # a signalling NaN warns when cast; meshes are checked later
+            values = np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
         if a.get("normalized"):
             values /= float(np.iinfo(dtype).max)
         return values
+
+    def indices(self, index: int) -> np.ndarray:
+        """(T, 3) triangle indices of an accessor, which must hold whole numbers."""
+        values = self.accessor(index)
+        if not (np.isfinite(values).all() and (values == np.round(values)).all()) or values.size % 3:
+            raise self.fail(f"accessor {index} does not hold whole triangles of vertex indices")
+        return values.astype(np.int64).reshape(-1, 3)
 
     def primitives(self):
         """(primitive, world-from-mesh matrix) of every mesh in the default scene."""
@@ -179,8 +203,7 @@ def read_glb(path: str | os.PathLike) -> Mesh:
                 continue        # points and lines are not surfaces
             m = z_up_from_y_up @ world_from_mesh
             v = reader.accessor(prim["attributes"]["POSITION"])
-            idx = (reader.accessor(prim["indices"]).astype(np.int64).reshape(-1, 3) if "indices" in prim
-                   else np.arange(len(v)).reshape(-1, 3))
+            idx = (reader.indices(prim["indices"]) if "indices" in prim else np.arange(len(v)).reshape(-1, 3))
             vs.append(frames.apply(m, v))
             ts.append(idx + offset)
             offset += len(v)
@@ -201,5 +224,5 @@ def read_glb(path: str | os.PathLike) -> Mesh:
         colours = linear_to_srgb8(np.concatenate(cs))
     extras = doc.get("asset", {}).get("extras", {})
     comments = [str(c) for c in extras.get("comments", [])] if isinstance(extras, dict) else []
-    return Mesh(np.concatenate(vs), np.concatenate(ts), normals, comments, colours=colours, unit="m",
+    return file_mesh(path, np.concatenate(vs), np.concatenate(ts), normals, comments, colours=colours, unit="m",
                 unit_recorded=True)
