@@ -1,9 +1,10 @@
 """The ``scanner`` command line.
 
-Errors a user can fix (:class:`calibration.ScannerError`, bad options) are
-printed as one line, ``scanner: error: ...``, with exit status 2; an interrupt
-exits with 130 and says how to resume; anything else is a bug: one line,
-``scanner: internal error: ...``, exit status 3, and the traceback only with ``-v``. Everything below this module logs
+Errors a user can fix (:class:`calibration.ScannerError`, bad options, a disk
+that is full or read-only) are printed as one line, ``scanner: error: ...``,
+with exit status 2; an interrupt exits with 130 and says how to resume; anything
+else is a bug: one line, ``scanner: internal error: ...``, exit status 3, and the
+traceback only with ``-v``. Everything below this module logs
 instead of printing. Each subcommand lives in its own module of
 :mod:`scanner.commands`, listed in ``COMMANDS``.
 """
@@ -79,6 +80,11 @@ def main(argv: list[str] | None = None) -> int:
               "or a machine with more memory", file=sys.stderr)
         return 3
     except Exception as e:          # a bug, not the user's doing: one line, the traceback only on request
+        from calibration.atomic_io import is_storage_error, storage_error
+        if is_storage_error(e):     # the disk refused a write no stage caught: what was written is intact
+            print(f"scanner: error: {_one_line(storage_error(e, then='run the same command again'))}",
+                  file=sys.stderr)
+            return 2
         if args.verbose:
             traceback.print_exc()
         print(f"scanner: internal error: {type(e).__name__}: {_one_line(e)} (a bug in scanner; run again with "

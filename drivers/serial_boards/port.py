@@ -9,7 +9,10 @@ pyserial object it is given (tests, PyMeasure-style adapters).
 All waiting happens inside pyserial reads with a timeout (never ``time.sleep``):
 on a real port that is real time, and an emulated port that keeps virtual time
 lets exactly that much virtual time pass, so the same driver code runs against
-hardware and emulators unchanged.
+hardware and emulators unchanged. :meth:`SerialConnection.now_s` reads the
+port's clock (a port object with a ``now_s`` attribute keeps its own time, as
+the emulated boards' do; otherwise ``time.monotonic``), so time spent waiting
+for slow replies counts against a move's budget too.
 
 pyserial errors become :class:`~drivers.errors.DeviceError` s naming the
 device, the port, what the driver was doing and the way out; an empty read
@@ -19,6 +22,7 @@ becomes a :class:`~drivers.errors.DeviceTimeoutError`.
 from __future__ import annotations
 
 import logging
+import time
 from typing import Self
 
 import serial
@@ -121,6 +125,11 @@ class SerialConnection:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def now_s(self) -> float:
+        """The time on the port's clock: its own (an emulated port's virtual time), else the monotonic clock."""
+        t = getattr(self._serial, "now_s", None)
+        return float(t) if isinstance(t, (int, float)) else time.monotonic()
+
     # I/O.
     def _port_or_raise(self) -> serial.SerialBase:
         if self._serial is None:
@@ -154,16 +163,20 @@ class SerialConnection:
         except (serial.SerialException, OSError) as e:
             raise self._lost(e, doing or f"sending {data!r}") from None
 
-    def discard_input(self) -> None:
-        """Drop whatever was received and not read yet (stale replies)."""
+    def discard_input(self) -> bytes:
+        """Drop whatever was received and not read yet (stale replies); returns it, so that a driver can
+        tell a stale reply from a line that matters (a board's reset banner)."""
         ser = self._port_or_raise()
         try:
+            waiting = ser.in_waiting
+            stale = bytes(self._buffer) + (ser.read(waiting) if waiting else b"")
             ser.reset_input_buffer()
         except (serial.SerialException, OSError) as e:
             raise self._lost(e, "clearing its input") from None
-        if self._buffer:
-            log.debug("%s: discarded %r", self.label, bytes(self._buffer))
+        if stale:
+            log.debug("%s: discarded %r", self.label, stale)
         self._buffer.clear()
+        return stale
 
     def _pop_line(self) -> str | None:
         i = self._buffer.find(b"\n")
@@ -197,15 +210,54 @@ class SerialConnection:
         line = self._pop_line()
         if line is not None:
             return line
+        raise self._timed_out(t, waiting_for)
+
+    def _timed_out(self, t: float, waiting_for: str) -> DeviceTimeoutError:
         if self._buffer:
             partial = bytes(self._buffer)
             self._buffer.clear()
-            raise DeviceTimeoutError(
+            return DeviceTimeoutError(
                 f"incomplete reply {partial!r} from {self.device} on {self.label} within {t:g} s (waiting "
                 f"for {waiting_for}): is the baud rate ({self.baudrate}) right? Then resume the session")
-        raise DeviceTimeoutError(
+        return DeviceTimeoutError(
             f"no reply from {self.device} on {self.label} within {t:g} s (waiting for {waiting_for}): "
             f"is it powered and is this its port? Then resume the session")
+
+    def read_line_or_prompt(self, prompt: bytes, *, timeout_s: float | None = None,
+                            waiting_for: str = "a reply") -> str:
+        """The next line, or ``prompt`` when the device's output continues with it (a prompt need not end
+        its line: the FabScan firmware prints ``>`` alone). A line ending right after the prompt, if it
+        has arrived, goes with it. Each read waits at most ``timeout_s``; at most three reads are made.
+
+        Raises :class:`DeviceTimeoutError` / :class:`DeviceDisconnectedError` as :meth:`read_line`.
+        """
+        t = self.timeout_s if timeout_s is None else float(timeout_s)
+        for _ in range(3):
+            if self._buffer.startswith(prompt):
+                del self._buffer[:len(prompt)]
+                for ending in (b"\r\n", b"\n"):
+                    if self._buffer.startswith(ending):
+                        del self._buffer[:len(ending)]
+                        break
+                log.debug("%s -> %r (prompt)", self.label, prompt)
+                return prompt.decode("ascii", errors="replace")
+            if (line := self._pop_line()) is not None:
+                return line
+            ser = self._port_or_raise()
+            before = len(self._buffer)
+            try:
+                self._set_timeout(ser, t)
+                if self._buffer:
+                    self._buffer += ser.read_until(b"\n")
+                else:
+                    self._buffer += ser.read(1)
+            except (serial.SerialException, OSError) as e:
+                raise self._lost(e, f"waiting for {waiting_for}") from None
+            if len(self._buffer) == before:
+                break                        # nothing more came within the timeout
+        if self._buffer.startswith(prompt) or b"\n" in self._buffer:
+            return self.read_line_or_prompt(prompt, timeout_s=t, waiting_for=waiting_for)
+        raise self._timed_out(t, waiting_for)
 
     def wait(self, duration_s: float, *, doing: str = "waiting") -> list[str]:
         """Let ``duration_s`` pass listening to the line; returns the complete lines that arrived."""

@@ -38,6 +38,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="new session folder (with --rig)")
     p.add_argument("--method", default=None, help="scan method (default: the rig file's [scan] method)")
     p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
+    p.add_argument("--recapture", type=station_list, default=(), metavar="N[,M...]",
+                   help="with --resume: capture these stations again (e.g. after a frame was damaged)")
     p.add_argument("--new-pass", action="store_true",
                    help="with --resume: capture a further pass of the session (SESSION/pass_2, ...) after laying "
                         "the object down in another position; the passes are registered to each other and "
@@ -50,6 +52,17 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
+def station_list(text: str) -> tuple[int, ...]:
+    """``3`` or ``3,7,12``: station numbers."""
+    try:
+        out = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        out = ()
+    if not out or min(out) < 0:
+        raise argparse.ArgumentTypeError(f"expected station numbers such as 3 or 3,7, got {text!r}")
+    return out
+
+
 def _resume_command(session: Path) -> str:
     return f"scanner scan --resume {shlex.quote(str(session))}"
 
@@ -59,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
     if args.resume is not None and args.out is not None:
         raise ScannerError("--resume continues the session in place; drop --out")
+    if args.recapture and args.resume is None:
+        raise ScannerError("--recapture goes with --resume SESSION (it recaptures stations of that session)")
     if args.new_pass and args.resume is None:
         raise ScannerError("--new-pass adds a pass to an existing session: give --resume SESSION")
     session_path = args.resume if args.resume is not None else args.out
@@ -102,7 +117,7 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
             outcome = add_pass(args.resume, progress=progress)
         elif args.resume is not None:
             outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress,
-                                  stream=stream)
+                                  recapture=args.recapture, stream=stream)
         else:
             outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress,
                                  stream=stream)
@@ -138,6 +153,13 @@ def _scan(args: argparse.Namespace, session_path: Path) -> int:
         print(f"scanner: interrupted during reconstruction; the capture is complete, reconstruct with: "
               f"scanner reconstruct {shlex.quote(str(session_path))}", file=sys.stderr)
         return 130
+    except OSError as e:
+        from calibration.atomic_io import is_storage_error, storage_error
+        if not is_storage_error(e):
+            raise
+        raise storage_error(e, folder=session_path, then=f"reconstruct with: scanner reconstruct "
+                                                         f"{shlex.quote(str(session_path))} (the capture is "
+                                                         f"complete and intact)") from None
     after = result.timings_s.get("mesh_after_last_frame")
     print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
           f"watertight: {result.mesh_stats.watertight}"

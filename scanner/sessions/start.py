@@ -31,14 +31,14 @@ from typing import Any
 import cv2
 import numpy as np
 
-from calibration.atomic_io import write_text_atomic
+from calibration.atomic_io import is_storage_error, storage_error, write_text_atomic
 from calibration.errors import ScannerError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.geometry.working_volume import WorkingVolume
 from scanner.io.frames import DEFAULT_FRAME_FORMAT
 from scanner.methods import ScanMethod, Station, get_method
-from scanner.sessions.capture import CaptureSummary, FaultPolicy, capture_session
+from scanner.sessions.capture import CaptureFault, CaptureSummary, FaultPolicy, capture_session
 from scanner.sessions.folder import Manifest, Session, StationRecord
 from scanner.sessions.rig_file import RigFile, build_rig, load_rig_file, parse_rig_file
 
@@ -127,7 +127,13 @@ def _ground_truth(session: Session, rig: Rig):
 def _capture(session: Session, rig: Rig, method: ScanMethod, policy: FaultPolicy, progress: bool,
              stream: Callable[[Session], Any] | None = None) -> tuple[CaptureSummary, Any]:
     """Capture; with ``stream``, hand every completed station to ``stream(session)`` as it is written."""
-    truth = _ground_truth(session, rig)
+    try:
+        truth = _ground_truth(session, rig)
+    except OSError as e:
+        if not is_storage_error(e):
+            raise
+        raise CaptureFault(f"before station 0: {storage_error(e, folder=session.path, then=None)}",
+                           station=0) from None
     streaming = stream(session) if stream is not None else None
     if streaming is None:
         return capture_session(session, rig, method, policy=policy, progress=progress, after_station=truth), None
@@ -184,7 +190,13 @@ def start_scan(rig_path: str | Path, out: str | Path, *, method: str | None = No
                                f"the rig ('scanner calibrate ...') and set calibration = \"FILE.json\" in it")
         scan_method = _with_calibrated_response(scan_method, rig.calibration)
         manifest = _manifest(rig, rig_file, scan_method, views)
-        session = Session.create(out, manifest, rig.calibration)
+        try:
+            session = Session.create(out, manifest, rig.calibration)
+        except OSError as e:
+            if not is_storage_error(e):
+                raise
+            raise storage_error(e, folder=out if out.exists() else out.parent,
+                                then="start the scan again") from None
         summary, streaming = _capture(session, rig, scan_method, rig_file.faults, progress, stream)
     return ScanOutcome(session, summary, streaming)
 
@@ -213,11 +225,16 @@ def _plain(station: Station) -> Station:
 
 
 def resume_scan(path: str | Path, *, method: str | None = None, views: int | None = None,
-                progress: bool = True, rig: Rig | None = None,
+                progress: bool = True, rig: Rig | None = None, recapture: tuple[int, ...] = (),
                 stream: Callable[[Session], Any] | None = None) -> ScanOutcome:
     """Capture the stations of session ``path`` that are not complete (``rig``, ``stream``: as for
-    :func:`start_scan`; the stations captured before are streamed first)."""
+    :func:`start_scan`; the stations captured before are streamed first); ``recapture``: stations
+    captured again although complete (e.g. a frame damaged after capture)."""
     session = Session(path)
+    for index in recapture:
+        session.invalidate(index)
+    if recapture:
+        log.info("stations %s will be captured again", list(recapture))
     m = session.manifest
     if "import" in m.devices:
         raise ScannerError(f"{path} was imported from {m.devices['import'].get('source')} ('scanner import'); "
