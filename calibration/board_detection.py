@@ -73,11 +73,26 @@ def _orient(grey: np.ndarray, corners: np.ndarray, pattern_size: tuple[int, int]
     return np.ascontiguousarray(g.reshape(-1, 2))
 
 
+def _spacing(corners: np.ndarray, pattern_size: tuple[int, int]) -> float:
+    grid = corners.reshape(-1, pattern_size[0], 2)
+    return float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))
+
+
 def _subpix_window(corners: np.ndarray, pattern_size: tuple[int, int]) -> int:
-    cols = pattern_size[0]
-    grid = corners.reshape(-1, cols, 2)
-    spacing = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))
-    return int(np.clip(spacing * 0.3, 2, 11))
+    return int(np.clip(_spacing(corners, pattern_size) * 0.3, 2, 11))
+
+
+def refine_checkerboard(grey: np.ndarray, corners: np.ndarray, pattern_size: tuple[int, int], *,
+                        min_window_px: float) -> np.ndarray:
+    """Corners refined again with a half-window of at least ``min_window_px`` (a blurred view's edges
+    are wider than the default window), at most 0.45 of the corner spacing; (N, 2) float64."""
+    default = _subpix_window(corners, pattern_size)
+    win = int(min(np.ceil(min_window_px), max(default, int(0.45 * _spacing(corners, pattern_size)))))
+    if win <= default:
+        return corners
+    out = cv2.cornerSubPix(grey, corners.reshape(-1, 1, 2).astype(np.float32), (win, win), (-1, -1),
+                           _SUBPIX_CRITERIA)
+    return out.reshape(-1, 2).astype(np.float64)
 
 
 def detect_checkerboard(grey: np.ndarray, pattern_size: tuple[int, int]) -> np.ndarray | None:

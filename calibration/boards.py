@@ -35,11 +35,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.board_detection import detect_charuco, detect_checkerboard
+from calibration.board_detection import detect_charuco, detect_checkerboard, refine_checkerboard
 from calibration.errors import ScannerError
 
-#: Largest acceptable mean edge width (px, 10%..90% rise) of a checkerboard view; OpenCV's
-#: documentation of ``estimateChessboardSharpness`` calls views below ~3 px sharp.
+#: Mean edge width (px, 10%..90% rise) below which OpenCV's documentation of
+#: ``estimateChessboardSharpness`` calls a view sharp. Not a limit by default: a blurred view is
+#: kept, with a wider corner window (:mod:`calibration.intrinsics`); ``--max-sharpness`` rejects.
 SHARPNESS_LIMIT_PX = 3.0
 
 _SPEC_HELP = ("give a board as 'checkerboard:COLSxROWS:SQUARE_M' (inner corners, e.g. checkerboard:8x6:0.04) "
@@ -156,6 +157,13 @@ class CheckerBoard(_BoardBase):
             return None
         ids = np.arange(self.rows * self.cols)
         return BoardDetection(ids, corners, self.corner_points())
+
+    def refine(self, image: np.ndarray, detection: BoardDetection, *, min_window_px: float) -> BoardDetection:
+        """The detection's corners refined with a wider window (for a blurred view; see
+        :func:`calibration.board_detection.refine_checkerboard`)."""
+        corners = refine_checkerboard(_grey(image), detection.image_points, self.pattern_size,
+                                      min_window_px=min_window_px)
+        return BoardDetection(detection.ids, corners, detection.object_points, detection.legacy_layout)
 
 
 @dataclass(frozen=True, eq=False)
@@ -324,7 +332,7 @@ def board_sharpness(image: np.ndarray, board: Board, detection: BoardDetection) 
     """Mean edge width (px, 10%..90% rise) of a detected checkerboard, or None if not measurable.
 
     Uses ``cv2.estimateChessboardSharpness`` (needs the whole checkerboard); ChArUco views and
-    failures give None. Views above :data:`SHARPNESS_LIMIT_PX` are blurred.
+    failures give None. OpenCV calls views below :data:`SHARPNESS_LIMIT_PX` sharp.
     """
     if not isinstance(board, CheckerBoard) or len(detection) != board.rows * board.cols:
         return None

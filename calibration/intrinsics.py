@@ -1,10 +1,22 @@
 """Camera intrinsics from views of a calibration board, with the quality figures a user needs.
 
-Detection per view (threaded: OpenCV releases the GIL), rejection of views whose board is not
-found or blurred, OpenCV's ``calibrateCameraExtended`` (which gives the standard deviations of
-the parameters), then iterative removal of outlier views (view RMS above ``outlier_factor``
-times the median, worst first) and a coverage figure: the fraction of a 4x4 grid of image cells
-that hold at least one corner of a used view.
+Detection per view (threaded: OpenCV releases the GIL), OpenCV's ``calibrateCameraExtended``
+(which gives the standard deviations of the parameters), then iterative removal of outlier views,
+worst first, by robust statistics of their reprojection residuals; a coverage figure (the
+fraction of a 4x4 grid of image cells holding at least one corner of a used view) and the
+residual field (the mean reprojection residual per image cell: the part a lens model leaves
+systematically, as against the detection noise).
+
+Soft lenses. A blurred view is not a bad view: its corners are noisier, not wrong. So blur does
+not reject a view (``max_sharpness_px`` is off unless asked for); instead each checkerboard
+view's edge width (``cv2.estimateChessboardSharpness``) widens its corner refinement window
+(to 1.5 edge widths, at most 0.45 of the corner spacing) and scales what residual is expected
+of it: corner noise grows about as the square root of the edge width (Cramer-Rao for a blurred
+edge), so a view's RMS is judged after dividing by ``sqrt(its width / the median width)``. A
+view is an outlier when that normalised RMS exceeds both ``outlier_factor`` times the median and
+the median plus ``outlier_sigmas`` robust standard deviations (1.4826 MAD), and its RMS is above
+``outlier_min_px``; every view left out is logged with its reason. The parameters' standard
+deviations come from the residuals, so they grow with blur instead of the run failing.
 """
 
 from __future__ import annotations
@@ -18,10 +30,10 @@ import cv2
 import numpy as np
 
 from calibration.boards import (
-    SHARPNESS_LIMIT_PX,
     Board,
     BoardDetection,
     CharucoBoard,
+    CheckerBoard,
     board_sharpness,
 )
 from calibration.camera_model import CameraModel
@@ -41,9 +53,12 @@ class IntrinsicsOptions:
     dist_coefficients : int
         Distortion coefficients to fit: 4 (k1 k2 p1 p2), 5 (+ k3) or 8 (rational model).
     max_sharpness_px : float or None
-        Reject checkerboard views whose edges are wider than this (None: no blur check).
+        Reject checkerboard views whose edges are wider than this (None, the default: blur never
+        rejects a view; it widens the corner window and the residual expected of the view).
     outlier_factor : float
-        A view whose RMS exceeds this times the median view RMS (and ``outlier_min_px``) is left out.
+        A view is an outlier only if its (sharpness-normalised) RMS exceeds this times the median.
+    outlier_sigmas : float
+        ... and the median plus this many robust standard deviations (1.4826 MAD) of the views' RMS.
     outlier_min_px : float
         Views below this RMS are never outliers (a very good median must not reject good views).
     min_views : int
@@ -55,8 +70,9 @@ class IntrinsicsOptions:
     """
 
     dist_coefficients: int = 5
-    max_sharpness_px: float | None = SHARPNESS_LIMIT_PX
+    max_sharpness_px: float | None = None
     outlier_factor: float = 3.0
+    outlier_sigmas: float = 5.0
     outlier_min_px: float = 0.5
     min_views: int = 3
     min_coverage: float = 0.6
@@ -87,6 +103,10 @@ class IntrinsicsResult:
         View name -> 4x4 pose of the board (board frame to camera frame) in the views used.
     board : Board or None
         The board as used (a ChArUco board's layout settled).
+    sharpness_px : dict
+        View name -> edge width (px, 10%..90% rise) of the checkerboard views where it is measurable.
+    residual_field : ResidualField or None
+        The mean residual per image cell of the final fit.
     """
 
     camera: CameraModel
@@ -98,6 +118,8 @@ class IntrinsicsResult:
     detections: dict[str, BoardDetection] = field(default_factory=dict)
     camera_from_board: dict[str, np.ndarray] = field(default_factory=dict)
     board: Board | None = None
+    sharpness_px: dict[str, float] = field(default_factory=dict)
+    residual_field: ResidualField | None = None
 
     @property
     def rms_px(self) -> float:
@@ -108,7 +130,60 @@ class IntrinsicsResult:
         return {"rms_px": self.rms_px, "views_used": len(self.per_view_rms_px),
                 "per_view_rms_px": {k: round(v, 4) for k, v in self.per_view_rms_px.items()},
                 "std": self.std, "rejected": dict(self.rejected), "coverage": round(self.coverage, 3),
-                "hint": self.hint}
+                "hint": self.hint, "sharpness_px": {k: round(v, 3) for k, v in self.sharpness_px.items()},
+                "residual_field": None if self.residual_field is None else self.residual_field.to_dict()}
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualField:
+    """Reprojection residuals (detected minus model, px) averaged per cell of a grid over the image.
+
+    A lens the model fits leaves cells whose means are noise (about ``rms_px / sqrt(count)``);
+    one it does not fit (higher-order or thin-prism distortion, a soft corner of the lens) leaves
+    a structured field. ``systematic_rms_px`` is the corner-weighted RMS of the cell means,
+    ``noise_rms_px`` what pure noise would give them.
+
+    Attributes
+    ----------
+    grid : (columns, rows)
+    mean_px : (rows, columns, 2) float
+        Mean residual per cell (NaN where no corner fell).
+    count : (rows, columns) int
+    rms_px, systematic_rms_px, noise_rms_px : float
+    """
+
+    grid: tuple[int, int]
+    mean_px: np.ndarray
+    count: np.ndarray
+    rms_px: float
+    systematic_rms_px: float
+    noise_rms_px: float
+
+    def to_dict(self) -> dict:
+        return {"grid": list(self.grid), "rms_px": round(self.rms_px, 4),
+                "systematic_rms_px": round(self.systematic_rms_px, 4), "noise_rms_px": round(self.noise_rms_px, 4),
+                "mean_px": [[None if not c else [round(float(v), 4) for v in m] for m, c in zip(row_m, row_c)]
+                            for row_m, row_c in zip(self.mean_px, self.count)],
+                "count": self.count.tolist()}
+
+
+def residual_field(points_px: np.ndarray, residuals_px: np.ndarray, shape: tuple[int, int], *,
+                   grid: tuple[int, int] = (8, 6)) -> ResidualField:
+    """Bin residuals (N, 2) at image points (N, 2) into a ``grid`` (columns, rows) over an image of ``shape``."""
+    h, w = shape
+    cols, rows = grid
+    c = np.clip((points_px[:, 0] / w * cols).astype(int), 0, cols - 1)
+    r = np.clip((points_px[:, 1] / h * rows).astype(int), 0, rows - 1)
+    cell = r * cols + c
+    count = np.bincount(cell, minlength=rows * cols)
+    sums = np.stack([np.bincount(cell, weights=residuals_px[:, k], minlength=rows * cols) for k in (0, 1)], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums / count[:, None]
+    rms = float(np.sqrt(np.mean(np.sum(residuals_px**2, axis=1)))) if len(residuals_px) else 0.0
+    used = count > 0
+    systematic = float(np.sqrt(np.sum(count[used] * np.sum(mean[used] ** 2, axis=1)) / max(count.sum(), 1)))
+    noise = rms * float(np.sqrt(used.sum() / max(count.sum(), 1)))
+    return ResidualField((cols, rows), mean.reshape(rows, cols, 2), count.reshape(rows, cols), rms, systematic, noise)
 
 
 def _check_sizes(images: Sequence[tuple[str, np.ndarray]]) -> tuple[int, int]:
@@ -124,40 +199,46 @@ def _check_sizes(images: Sequence[tuple[str, np.ndarray]]) -> tuple[int, int]:
 
 
 def _detect_one(board: Board, name: str, image: np.ndarray, options: IntrinsicsOptions):
+    """``(detection, reason left out or None, sharpness px or None)`` of one view."""
     det = board.detect(image)
     if det is None:
-        return None, "board not found"
-    if options.max_sharpness_px is not None:
-        s = board_sharpness(image, board, det)
-        if s is not None and s > options.max_sharpness_px:
-            return det, f"blurred (sharpness {s:.1f} px > {options.max_sharpness_px:.1f})"
-    return det, None
+        return None, "board not found", None
+    s = board_sharpness(image, board, det)
+    if s is not None and options.max_sharpness_px is not None and s > options.max_sharpness_px:
+        return det, f"blurred (sharpness {s:.1f} px > {options.max_sharpness_px:.1f})", s
+    if s is not None and isinstance(board, CheckerBoard):
+        det = board.refine(image, det, min_window_px=1.5 * s)      # a soft view: a wider window
+    return det, None, s
 
 
-def detect_views(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
-                 options: IntrinsicsOptions) -> tuple[dict[str, BoardDetection], dict[str, str], Board]:
+def detect_views(images: Sequence[tuple[str, np.ndarray]], board: Board, *, options: IntrinsicsOptions,
+                 sharpness: dict[str, float] | None = None
+                 ) -> tuple[dict[str, BoardDetection], dict[str, str], Board]:
     """Detect the board in every view: ``(usable detections, rejected name -> reason, board)``.
 
-    The returned board has its ChArUco layout settled (see :class:`CharucoBoard`).
+    The returned board has its ChArUco layout settled (see :class:`CharucoBoard`); the views'
+    measurable sharpness goes into ``sharpness`` when given.
     """
     with ThreadPoolExecutor(max_workers=max(1, options.threads)) as pool:
         found = list(pool.map(lambda item: _detect_one(board, item[0], item[1], options), images))
         if isinstance(board, CharucoBoard) and board.legacy is None:
             # one layout for all views: the one the views that can tell show most
-            votes = [d.legacy_layout for d, _ in found if d is not None and d.legacy_layout is not None]
+            votes = [d.legacy_layout for d, _, _ in found if d is not None and d.legacy_layout is not None]
             board = replace(board, legacy=sum(votes) * 2 > len(votes) if votes else False)
-            redo = [i for i, (d, _) in enumerate(found) if d is not None and d.legacy_layout is not board.legacy]
+            redo = [i for i, (d, _, _) in enumerate(found) if d is not None and d.legacy_layout is not board.legacy]
             log.info("ChArUco layout: %s (%d of %d deciding views); re-detecting %d view(s)",
                      "legacy" if board.legacy else "current", sum(v is board.legacy for v in votes), len(votes),
                      len(redo))
             for i, res in zip(redo, pool.map(lambda i: _detect_one(board, *images[i], options), redo)):
                 found[i] = res
     usable, rejected = {}, {}
-    for (name, _), (det, reason) in zip(images, found):
+    for (name, _), (det, reason, s) in zip(images, found):
         if reason is None:
             usable[name] = det
         else:
             rejected[name] = reason
+        if s is not None and sharpness is not None:
+            sharpness[name] = float(s)
     return usable, rejected, board
 
 
@@ -193,6 +274,37 @@ def _calibrate(dets: dict[str, BoardDetection], shape: tuple[int, int], n_dist: 
             np.asarray(per_view).ravel())
 
 
+def _outlier(names: list[str], per_view: np.ndarray, sharpness: dict[str, float],
+             options: IntrinsicsOptions) -> tuple[int, str] | None:
+    """The worst view if its residuals make it an outlier (see the module docstring), with the reason."""
+    widths = np.array([sharpness.get(n, np.nan) for n in names])
+    known = np.isfinite(widths)
+    scale = np.ones(len(names))
+    if known.any():
+        scale[known] = np.sqrt(widths[known] / np.median(widths[known]))
+    normalised = per_view / scale
+    median = float(np.median(normalised))
+    sigma = 1.4826 * float(np.median(np.abs(normalised - median)))
+    worst = int(np.argmax(normalised))
+    limit = max(options.outlier_factor * median, median + options.outlier_sigmas * sigma)
+    if normalised[worst] <= limit or per_view[worst] <= options.outlier_min_px:
+        return None
+    blur = f" for its sharpness {widths[worst]:.1f} px" if known[worst] else ""
+    return worst, (f"outlier: view RMS {per_view[worst]:.2f} px{blur} is {normalised[worst] / median:.1f}x the "
+                   f"views' median {median:.2f} px and {(normalised[worst] - median) / max(sigma, 1e-9):.0f} "
+                   f"robust sigmas above it")
+
+
+def _residuals(dets: dict[str, BoardDetection], camera: CameraModel, rvecs, tvecs) -> tuple[np.ndarray, np.ndarray]:
+    """Detected corners (N, 2) and their residuals, detected minus projected (N, 2), over all views."""
+    points, residuals = [], []
+    for det, rv, tv in zip(dets.values(), rvecs, tvecs):
+        proj, _ = cv2.projectPoints(det.object_points.astype(np.float64), rv, tv, camera.K, camera.dist)
+        points.append(det.image_points)
+        residuals.append(det.image_points - proj.reshape(-1, 2))
+    return np.concatenate(points), np.concatenate(residuals)
+
+
 def calibrate_camera(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
                      options: IntrinsicsOptions = IntrinsicsOptions()) -> IntrinsicsResult:
     """Calibrate a pinhole camera with OpenCV's distortion model from views of ``board``.
@@ -213,7 +325,8 @@ def calibrate_camera(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
     if not images:
         raise ScannerError("no calibration images given; pass image files, a folder or a glob")
     shape = _check_sizes(images)
-    usable, rejected, board = detect_views(images, board, options=options)
+    sharpness: dict[str, float] = {}
+    usable, rejected, board = detect_views(images, board, options=options, sharpness=sharpness)
     min_views = max(3, options.min_views)
 
     def too_few() -> ScannerError:
@@ -226,16 +339,14 @@ def calibrate_camera(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
         raise too_few()
     while True:
         rms, k, dist, rvecs, tvecs, std_i, per_view = _calibrate(usable, shape, options.dist_coefficients)
-        median = float(np.median(per_view))
-        worst = int(np.argmax(per_view))
-        limit = max(options.outlier_factor * median, options.outlier_min_px)
-        if per_view[worst] <= limit or len(usable) <= min_views:
+        found = _outlier(list(usable), per_view, sharpness, options)
+        if found is None or len(usable) <= min_views:
             break
-        name = list(usable)[worst]
-        rejected[name] = (f"outlier: view RMS {per_view[worst]:.2f} px > {options.outlier_factor:g}x "
-                          f"median {median:.2f} px")
-        log.info("leaving out %s: %s", name, rejected[name])
+        name = list(usable)[found[0]]
+        rejected[name] = found[1]
         del usable[name]
+    for name, reason in rejected.items():
+        log.warning("calibration left out %s: %s", name, reason)
     names = list(usable)
     cov = coverage_fraction(list(usable.values()), shape)
     hint = None
@@ -252,5 +363,6 @@ def calibrate_camera(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
         t[:3, :3] = cv2.Rodrigues(rv)[0]
         t[:3, 3] = np.asarray(tv).ravel()
         poses[n] = t
+    field_ = residual_field(*_residuals(usable, camera, rvecs, tvecs), shape)
     return IntrinsicsResult(camera, {n: float(e) for n, e in zip(names, per_view)}, std, rejected, cov, hint,
-                            dict(usable), poses, board)
+                            dict(usable), poses, board, {n: sharpness[n] for n in names if n in sharpness}, field_)

@@ -14,7 +14,7 @@ import numpy as np
 import open3d as o3d
 
 from calibration import frames
-from calibration.boards import parse_board
+from calibration.boards import CharucoBoard, parse_board
 from drivers.rig import Rig
 from sim.world.scene import World
 
@@ -63,20 +63,45 @@ class SimBoardOperator:
         self._object_scene, w.scene = w.scene, scene
         w.scene_version += 1
 
+    def print_board(self, spec: str) -> None:
+        """Print the board ``spec`` describes, at the rig's ``board_print_scale`` (a printer is not exact)."""
+        self._board = parse_board(spec)
+        self._spec = spec
+        self._texture = self._board.texture(pixels_per_m=PIXELS_PER_M,
+                                            margin_m=MARGIN_SQUARES * self._board.square_m)
+
     def use_board(self, spec: str) -> None:
-        """The board the session asks for (its spec string); clears the platform."""
+        """The board the session asks for (its spec string); clears the platform.
+
+        A board of the same layout already printed is the one used (the spec then carries the
+        user's measured square size, :meth:`measured_board`); another layout is printed first.
+        """
         self.clear_platform()
-        if spec != self._spec:
-            self._board = parse_board(spec)
-            self._spec = spec
-            self._texture = self._board.texture(pixels_per_m=PIXELS_PER_M,
-                                                margin_m=MARGIN_SQUARES * self._board.square_m)
+        if self._board is None or _layout(parse_board(spec)) != _layout(self._board):
+            self.print_board(spec)
+
+    def measured_board(self) -> str:
+        """The printed board's spec with its square as the user measures it, as ``--board`` takes it.
+
+        The user measures the pattern's whole width (a rule or calipers) with an error of std
+        ``board_measure_sigma_mm`` (seeded) and divides by the number of squares.
+        """
+        if self._board is None:
+            raise RuntimeError("call print_board(spec) before measuring it")
+        cfg = self._world.config
+        width_m = self._board.pattern_size_m[0] * cfg.board_print_scale
+        error_m = 1e-3 * cfg.board_measure_sigma_mm * float(np.random.default_rng([self._seed, 13]).standard_normal())
+        square = (width_m + error_m) / self._board.squares[0]
+        return _with_square(self._spec, square)
 
     def _set(self, pose: np.ndarray, frame: str) -> None:
         if self._board is None:
             raise RuntimeError("call use_board(spec) before placing the board")
-        self._world.set_board(self._texture, pixels_per_m=PIXELS_PER_M,
-                              margin_m=MARGIN_SQUARES * self._board.square_m, pose=pose, frame=frame)
+        cfg = self._world.config
+        scale = cfg.board_print_scale     # the printed board is the designed one scaled about its origin
+        self._world.set_board(self._texture, pixels_per_m=PIXELS_PER_M / scale,
+                              margin_m=MARGIN_SQUARES * self._board.square_m * scale, pose=pose, frame=frame,
+                              bow_m=1e-3 * cfg.board_bow_mm)
 
     def hand_pose(self, pose_index: int) -> np.ndarray:
         """``rig_from_board`` of hand-held pose ``pose_index`` (deterministic per seed)."""
@@ -125,6 +150,23 @@ class SimBoardOperator:
         if self._object_scene is not None:
             self._world.scene, self._object_scene = self._object_scene, None
             self._world.scene_version += 1
+
+
+def _layout(board) -> tuple:
+    """What identifies a printed board apart from its scale: kind and counts (and a ChArUco's markers)."""
+    if isinstance(board, CharucoBoard):
+        return ("charuco", board.squares_x, board.squares_y, round(board.marker_m / board.square_m, 4),
+                board.dictionary)
+    return ("checkerboard", board.cols, board.rows)
+
+
+def _with_square(spec: str, square_m: float) -> str:
+    """``spec`` with its square size replaced (a ChArUco board's marker scaled with it)."""
+    board = parse_board(spec)
+    if isinstance(board, CharucoBoard):
+        marker = board.marker_m * square_m / board.square_m
+        return (f"charuco:{board.squares_x}x{board.squares_y}:{square_m:.7g}:{marker:.7g}:{board.dictionary}")
+    return f"checkerboard:{board.cols}x{board.rows}:{square_m:.7g}"
 
 
 def attach_operator(rig: Rig, world: World, *, seed: int = 0) -> Rig:

@@ -10,8 +10,10 @@ reported zero, i.e. where the turntable was homed, ignoring backlash and error).
 from __future__ import annotations
 
 import numpy as np
+import open3d as o3d
 
 from calibration import frames
+from calibration.camera_model import CameraModel
 from calibration.rig_calibration import LaserPlane, RigCalibration
 from sim.devices.turntable import SimTurntable
 from sim.render.renderer import Renderer
@@ -58,7 +60,7 @@ class SimGroundTruth:
         board = self._world.board
         if board is None:
             raise ValueError("no board in the scene; call world.set_board first")
-        return frames.invert(self._renderer.rig_from_camera) @ board.rig_from_board(self._world.true_angle_deg)
+        return frames.invert(self._renderer.rig_from_camera) @ board.rig_from_board(self._world.rig_from_turntable())
 
     def project_board_points(self, points_board: np.ndarray, *, device: str = "camera") -> np.ndarray:
         """True pixel ``(x, y)`` of board-frame points (N, 3) in this camera or the projector, (N, 2).
@@ -90,19 +92,113 @@ class SimGroundTruth:
         cal.laser_planes = [LaserPlane(main_from_this[:3, :3].T @ p.normal,
                                        p.distance_m - float(p.normal @ main_from_this[:3, 3]), p.residual_mm)
                             for p in self._world.true_laser_planes]
-        cal.camera = self._renderer.camera
+        cal.camera = self.camera_model()
         cal.camera_from_projector = self._renderer.camera_from_projector
         cal.camera_from_base = frames.invert(self._renderer.rig_from_camera) @ frames.rotation_z(
             self._turntable.home_offset_deg)
         return cal
+
+    def camera_model(self) -> CameraModel:
+        """This camera's true intrinsics in the estimators' model: its lens itself on the ideal rig,
+        else the best fit to the true lens (:meth:`sim.optics.lens.SimLens.fitted_model`)."""
+        lens = self._renderer.camera
+        return lens if isinstance(lens, CameraModel) else lens.fitted_model()
+
+    def lens_fits(self) -> dict:
+        """How well the estimators' model can fit the true lenses: ``{"camera": ..., "projector": ...}``,
+        each :meth:`sim.optics.lens.LensFit.summary` (RMS 0 for a lens inside the model)."""
+        out = {}
+        for name, lens in (("camera", self._renderer.camera), ("projector", self._renderer.projector)):
+            out[name] = {"rms_px": 0.0, "max_px": 0.0} if isinstance(lens, CameraModel) else lens.fit().summary()
+        return out
+
+    def observed_samples(self, light: str = "projector", *, band_deg: float = 2.0,
+                         max_incidence_deg: float = 84.0) -> np.ndarray:
+        """Which of three sample points of each object triangle this camera sees lit at the current state.
+
+        The samples are at barycentric (2/3, 1/6, 1/6) and its two rotations. A sample is seen if it
+        projects into the image through the true lens, nothing of the scene (object, platform)
+        lies between it and the camera centre, and the view is not grazing (angle to the normal
+        below ``max_incidence_deg``); it is lit if the same holds towards the light: the projector
+        (``light="projector"``: inside its image), or a line laser (``"laser"``: within half a
+        station step, ``band_deg / 2``, of a sheet about the axis, inside its fan). This is the
+        surface a scan could have measured; a report measures completeness over it.
+
+        Returns
+        -------
+        (T, 3) bool, T the object's triangles (in :meth:`object_mesh` order).
+        """
+        world = self._world
+        v, t = world.object_vertices, world.object_triangles
+        w = np.array([[4, 1, 1], [1, 4, 1], [1, 1, 4]], float) / 6.0
+        tri = v[t]                                                    # (T, 3, 3)
+        points = np.einsum("sk,tkd->tsd", w, tri).reshape(-1, 3)     # turntable frame
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n = np.repeat(n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30), 3, axis=0)
+        cos_limit = np.cos(np.deg2rad(max_incidence_deg))
+        cam_from_tt = frames.invert(self._renderer.rig_from_camera) @ self._world.rig_from_turntable()
+        tt_from_cam = frames.invert(cam_from_tt)
+        pix, z = self._renderer.camera.project(frames.apply(cam_from_tt, points))
+        cam = self._renderer.camera
+        ok = (z > 0) & (pix[:, 0] >= -0.5) & (pix[:, 0] <= cam.width - 0.5) & (pix[:, 1] >= -0.5) \
+            & (pix[:, 1] <= cam.height - 0.5)
+        ok &= self._unoccluded(points, tt_from_cam[:3, 3], n, cos_limit, ok)
+        if light == "projector":
+            tt_from_proj = tt_from_cam @ self._renderer.camera_from_projector
+            proj = self._renderer.projector
+            ppix, pz = proj.project(frames.apply(frames.invert(tt_from_proj), points))
+            ok &= (pz > 0) & (ppix[:, 0] >= -0.5) & (ppix[:, 0] <= proj.width - 0.5) & (ppix[:, 1] >= -0.5) \
+                & (ppix[:, 1] <= proj.height - 0.5)
+            ok &= self._unoccluded(points, tt_from_proj[:3, 3], n, cos_limit, ok)
+        elif light == "laser":
+            rig_from_tt = self._world.rig_from_turntable()
+            p_rig = frames.apply(rig_from_tt, points)
+            radius = np.hypot(p_rig[:, 0], p_rig[:, 1])
+            half = radius * np.sin(np.deg2rad(band_deg) / 2.0)
+            lit = np.zeros(len(points), bool)
+            for source in world.light_sources:
+                for sheet in getattr(source, "sheets", []):
+                    near = ok & (np.abs(p_rig @ sheet.normal - sheet.offset_m) <= half)
+                    apex_tt = frames.apply(frames.invert(rig_from_tt), sheet.apex[None])[0]
+                    lit |= near & self._unoccluded(points, apex_tt, n, cos_limit, near)
+            ok &= lit
+        else:
+            raise ValueError(f"light must be 'projector' or 'laser', got {light!r}")
+        return ok.reshape(-1, 3)
+
+    def _unoccluded(self, points: np.ndarray, eye: np.ndarray, normals: np.ndarray, cos_limit: float,
+                    candidates: np.ndarray) -> np.ndarray:
+        """(N,) bool: ``eye`` (turntable frame) sees each candidate point unobstructed and not grazing."""
+        out = np.zeros(len(points), bool)
+        idx = np.flatnonzero(candidates)
+        if idx.size == 0:
+            return out
+        d = eye - points[idx]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        facing = np.abs(np.einsum("ij,ij->i", d, normals[idx])) >= cos_limit
+        idx, d = idx[facing], d[facing]
+        rays = np.empty((len(idx), 6), np.float32)
+        rays[:, :3] = points[idx]
+        rays[:, 3:] = d
+        hit = self._world.scene.test_occlusions(o3d.core.Tensor.from_numpy(rays), tnear=2e-4).numpy().astype(bool)
+        out[idx[~hit]] = True
+        return out
 
     def turntable_angle_deg(self) -> float:
         """The platform's true angle relative to the base frame of :meth:`calibration`."""
         return self._world.true_angle_deg - self._turntable.home_offset_deg
 
     def camera_from_turntable(self) -> np.ndarray:
-        """The true pose of the current view: turntable (object) frame to camera frame."""
-        return self.calibration().camera_from_base @ frames.rotation_z(self.turntable_angle_deg())
+        """The true pose of the current view: turntable (object) frame to camera frame.
+
+        With the axis's wobble and runout (:mod:`sim.world.mechanics`) this is not a rotation
+        about the calibrated axis by :meth:`turntable_angle_deg`.
+        """
+        cal = self.calibration()
+        if self._world.config.turntable_wobble_deg == 0.0 and self._world.config.turntable_runout_mm == 0.0:
+            return cal.camera_from_base @ frames.rotation_z(self.turntable_angle_deg())
+        return (cal.camera_from_base @ frames.rotation_z(-self._turntable.home_offset_deg)
+                @ self._world.rig_from_turntable())
 
     def depth_map(self) -> np.ndarray:
         """True z (metres) in the camera frame of the surface seen by each pixel centre, 0 where none; (H, W) float64."""

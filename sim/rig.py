@@ -15,6 +15,7 @@ from sim.devices.projector import SimProjector
 from sim.devices.turntable import SimTurntable
 from sim.errors import SimConfigError
 from sim.ground_truth import SimGroundTruth
+from sim.profiles import profile_config
 from sim.render.laser_sheets import true_laser_planes
 from sim.render.renderer import Renderer
 from sim.rig_config import SimRigConfig
@@ -27,6 +28,34 @@ log = logging.getLogger(__name__)
 _BOOLEANS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False,
              "off": False}
 _TRIPLES = ("object_albedo",)   # fields that also take "r,g,b"
+_OPTIONAL_NUMBERS = ("camera_focus_m", "projector_focus_m")   # None (the default: the target) or metres
+
+
+def _convert(name: str, value, default):
+    """A command-line string (or a TOML value) as the type of the field's ``default``."""
+    if isinstance(value, (list, tuple)) and isinstance(default, tuple):
+        return tuple(float(v) for v in value)
+    if not isinstance(value, str):
+        return value
+    text = value.strip()
+    if isinstance(default, bool):
+        if text.lower() not in _BOOLEANS:
+            raise SimConfigError(f"sim rig option {name}={value!r} is not a boolean; "
+                                 f"give {name}=true or {name}=false")
+        return _BOOLEANS[text.lower()]
+    try:
+        if isinstance(default, tuple):
+            return tuple(float(v) for v in text.split(","))
+        if name in _OPTIONAL_NUMBERS:
+            return None if text.lower() in ("", "none") else float(text)
+        if isinstance(default, (int, float)):
+            return (tuple(float(v) for v in text.split(",")) if name in _TRIPLES and "," in text
+                    else type(default)(text))
+    except ValueError:
+        example = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
+        raise SimConfigError(f"sim rig option {name}={value!r} is not a number; "
+                             f"give e.g. {name}={example}") from None
+    return value
 
 
 def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
@@ -38,22 +67,7 @@ def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
     if unknown:
         raise SimConfigError(f"unknown option(s) {', '.join(unknown)} for the sim rig; "
                              f"valid options: {', '.join(sorted(names))}")
-    values = {}
-    for name, value in overrides.items():
-        default = getattr(config, name)
-        if isinstance(value, str) and isinstance(default, bool):
-            if value.strip().lower() not in _BOOLEANS:
-                raise SimConfigError(f"sim rig option {name}={value!r} is not a boolean; "
-                                     f"give {name}=true or {name}=false")
-            value = _BOOLEANS[value.strip().lower()]
-        elif isinstance(value, str) and isinstance(default, (int, float)):
-            try:
-                value = (tuple(float(v) for v in value.split(",")) if name in _TRIPLES and "," in value
-                         else type(default)(value))
-            except ValueError:
-                raise SimConfigError(f"sim rig option {name}={value!r} is not a number; "
-                                     f"give e.g. {name}={default!r}") from None
-        values[name] = value
+    values = {name: _convert(name, value, getattr(config, name)) for name, value in overrides.items()}
     try:
         return dataclasses.replace(config, **values)
     except (TypeError, ValueError) as e:
@@ -62,7 +76,7 @@ def _with_overrides(config: SimRigConfig, overrides: dict) -> SimRigConfig:
 
 def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str = "z", seed: int = 0,
                        camera_width: int | None = None, config: SimRigConfig | None = None,
-                       serial_name: str | None = None, **overrides) -> Rig:
+                       serial_name: str | None = None, profile: str | None = None, **overrides) -> Rig:
     """A simulated structured-light turntable rig (devices not yet opened).
 
     Parameters
@@ -80,7 +94,10 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
     camera_width : int, optional
         Render the camera at this width (same optics, e.g. 320 for tests).
     config : SimRigConfig, optional
-        The rig design; defaults to :class:`SimRigConfig` ().
+        The rig design; defaults to :class:`SimRigConfig` () (the ideal rig).
+    profile : {"ideal", "realistic", "harsh"}, optional
+        A rig profile (:mod:`sim.profiles`): its realism values over ``config``, before
+        ``overrides`` (also accepted as the override ``rig_profile``).
     **overrides
         Fields of :class:`SimRigConfig` to change (e.g. ``ambient=0.1``, ``stereo=True`` for a
         second camera ``rig.cameras["right"]``, ``camera_colour=True``, ``object_specular=0.8``).
@@ -100,6 +117,12 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
     SimConfigError
         An override is not a field of :class:`SimRigConfig` or has a bad value.
     """
+    profile = overrides.pop("rig_profile", profile)
+    if profile is not None:
+        try:
+            config = profile_config(str(profile), config)
+        except ValueError as e:
+            raise SimConfigError(str(e)) from None
     config = _with_overrides(config or SimRigConfig(), overrides)
     if not (isinstance(seed, int) and seed >= 0):
         raise SimConfigError(f"seed must be a non-negative integer, got {seed!r}")
@@ -126,7 +149,7 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
                        gain=config.camera_gain)
     cameras, renderers = {}, {"camera": renderer}
     if config.stereo:
-        renderers["right"] = Renderer(world, camera_model=config.camera_model(),
+        renderers["right"] = Renderer(world, camera_model=config.camera_lens(),
                                       rig_from_camera=config.rig_from_camera("right"), noise_stream=3)
         cameras["right"] = SimCamera(renderers["right"], clock, seed=seed, exposure_s=config.camera_exposure_s,
                                      gain=config.camera_gain, name="SimCamera-right")
@@ -143,12 +166,14 @@ def open_simulated_rig(*, object_path: str | os.PathLike | None = None, up: str 
         "working_height_m": config.working_height_m,
         "turntable_repeatability_deg": config.angle_error_std_deg,
     }
+    if profile is not None:
+        description["rig_profile"] = str(profile)
     log.info("simulated rig: %s", description)
     laser = SimLineLaser(world, seed=seed)
     world.true_laser_planes = true_laser_planes(config, laser.config)
     calibration = config.true_calibration()
     calibration.laser_planes = list(world.true_laser_planes)
-    rig = Rig(camera=camera, projector=SimProjector(world, clock), turntable=turntable,
+    rig = Rig(camera=camera, projector=SimProjector(world, clock, seed=seed), turntable=turntable,
               laser=laser, calibration=calibration,
               ground_truth=SimGroundTruth(world, renderer, turntable, object_from_input, renderers=renderers),
               description=description, cameras=cameras)

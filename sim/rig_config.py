@@ -47,6 +47,7 @@ import numpy as np
 from calibration import frames
 from calibration.camera_model import CameraModel
 from calibration.rig_calibration import RigCalibration, StereoPair
+from sim.optics.lens import LensDistortion, SimLens
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,68 @@ class SimRigConfig:
     turntable_settle_s: float = 0.2
     camera_readout_s: float = 0.03
     projector_latency_s: float = 2 / 60
+    # --- Realism (sim.profiles sets these; the defaults are the "ideal" rig, today's renderer) ---
+    # Optics outside the estimators' family (sim.optics.lens): higher-order radial (k4), growing
+    # decentring (p3) and thin-prism (s1..s4) terms on top of camera_dist / projector_dist.
+    camera_k4: float = 0.0
+    camera_p3: float = 0.0
+    camera_prism: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    projector_k4: float = 0.0
+    projector_p3: float = 0.0
+    projector_prism: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    # Thin-lens defocus (sim.optics.defocus): f-number (0: a pinhole, no defocus), focal length and
+    # focus distance (None: the target). Asymmetric point spread (a comatic tail, native pixels).
+    camera_f_number: float = 0.0
+    camera_focal_mm: float = 8.0
+    camera_focus_m: float | None = None
+    camera_psf_asymmetry: float = 0.0
+    camera_psf_tail_px: float = 1.5
+    camera_psf_angle_deg: float = 30.0
+    projector_f_number: float = 0.0
+    projector_focal_mm: float = 15.0
+    projector_focus_m: float | None = None
+    projector_psf_asymmetry: float = 0.0
+    projector_psf_tail_px: float = 1.5
+    projector_psf_angle_deg: float = -60.0
+    # Projector: principal point height as a fraction of the image height (0.5: centred; near 1:
+    # at the bottom edge, an upward throw), response curve ("power": (v/255)**projector_gamma, or
+    # "srgb"), light leak (black level, a fraction of white), in-lens flare (a fraction of the
+    # image's mean light spread over it: finite ANSI contrast), per-channel gain and gamma factor.
+    projector_principal_y: float = 0.5
+    projector_response: str = "power"
+    projector_black_level: float = 0.0
+    projector_flare: float = 0.0
+    projector_channel_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    projector_channel_gamma: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # Timing: a blocking projector shows each image before show() returns (after
+    # projector_latency_s); otherwise show() returns after projector_show_s and the image appears
+    # projector_latency_s later, plus a seeded jitter of std projector_jitter_s.
+    projector_blocking: bool = True
+    projector_show_s: float = 0.002
+    projector_jitter_s: float = 0.0
+    # Camera sensor: relative light lost at the image corners (vignetting), photo-response and
+    # dark-signal non-uniformity (std of a fixed per-pixel gain, and of a fixed per-pixel offset in
+    # electrons, a third of it per column), and the shutter ("global" or "rolling": rows start
+    # camera_readout_s / height apart).
+    camera_vignetting: float = 0.0
+    camera_prnu: float = 0.0
+    camera_dsnu_e: float = 0.0
+    camera_shutter: str = "global"
+    # Turntable mechanics (sim.world.mechanics): axis wobble (a tilt whose direction precesses at
+    # turntable_wobble_rate times the platform's angle, zero at angle 0), eccentric runout of the
+    # axis (likewise), and a periodic error of the drive (amplitude, period in platform degrees).
+    turntable_wobble_deg: float = 0.0
+    turntable_wobble_rate: float = 0.4
+    turntable_runout_mm: float = 0.0
+    turntable_runout_rate: float = 0.4
+    turntable_step_error_deg: float = 0.0
+    turntable_step_error_period_deg: float = 360.0
+    # The calibration board as printed: scale of the print (1: exact), bow at its centre
+    # (towards the print side), and the error (std, mm over the pattern's width) of the user's
+    # measurement of the printed squares (sim.calibration_operator.SimBoardOperator.measured_board).
+    board_print_scale: float = 1.0
+    board_bow_mm: float = 0.0
+    board_measure_sigma_mm: float = 0.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.bit_depth <= 16:
@@ -131,6 +194,33 @@ class SimRigConfig:
             raise ValueError(f"colour_crosstalk must be at most 0.5, got {self.colour_crosstalk}")
         if self.object_colour not in ("uniform", "patches"):
             raise ValueError(f"object_colour must be 'uniform' or 'patches', got {self.object_colour!r}")
+        if self.projector_response not in ("power", "srgb"):
+            raise ValueError(f"projector_response must be 'power' or 'srgb', got {self.projector_response!r}")
+        if self.camera_shutter not in ("global", "rolling"):
+            raise ValueError(f"camera_shutter must be 'global' or 'rolling', got {self.camera_shutter!r}")
+        for name in ("camera_f_number", "projector_f_number", "camera_psf_asymmetry", "projector_psf_asymmetry",
+                     "projector_black_level", "projector_flare", "projector_jitter_s", "projector_show_s",
+                     "camera_vignetting", "camera_prnu", "camera_dsnu_e", "turntable_wobble_deg",
+                     "turntable_runout_mm", "turntable_step_error_deg", "board_bow_mm", "board_measure_sigma_mm",
+                     "projector_latency_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must not be negative, got {getattr(self, name)}")
+        for name in ("camera_psf_asymmetry", "projector_psf_asymmetry", "projector_black_level", "projector_flare",
+                     "camera_vignetting"):
+            if getattr(self, name) >= 1:
+                raise ValueError(f"{name} must be below 1, got {getattr(self, name)}")
+        if not (self.camera_focal_mm > 0 and self.projector_focal_mm > 0 and self.board_print_scale > 0
+                and self.turntable_step_error_period_deg > 0 and 0.05 <= self.projector_principal_y <= 1.5):
+            raise ValueError("need positive focal lengths, board_print_scale and step error period, and "
+                             "projector_principal_y in [0.05, 1.5]")
+        for name in ("camera_focus_m", "projector_focus_m"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive (or None: the target), got {getattr(self, name)}")
+        for name in ("camera_prism", "projector_prism", "projector_channel_gain", "projector_channel_gamma"):
+            if len(getattr(self, name)) != (4 if name.endswith("prism") else 3):
+                raise ValueError(f"{name} needs {4 if name.endswith('prism') else 3} values, got {getattr(self, name)}")
+        if min(self.projector_channel_gain) <= 0 or min(self.projector_channel_gamma) <= 0:
+            raise ValueError("projector channel gains and gamma factors must be positive")
         albedo = np.asarray(self.object_albedo, dtype=float)
         if albedo.shape not in ((), (3,)) or not ((albedo >= 0) & (albedo <= 1)).all():
             raise ValueError(f"object_albedo must be in [0, 1], one value or r,g,b; got {self.object_albedo!r}")
@@ -140,18 +230,39 @@ class SimRigConfig:
         return dataclasses.replace(self, camera_scale=camera_width / self.camera_width)
 
     # Models and poses.
-    def camera_model(self) -> CameraModel:
-        """The camera's true intrinsics at the rendered resolution."""
+    def camera_lens(self) -> CameraModel | SimLens:
+        """The camera's true lens at the rendered resolution: what the renderer traces rays through.
+
+        A :class:`CameraModel` (OpenCV's five coefficients) on the ideal rig; a
+        :class:`~sim.optics.lens.SimLens` once any term outside that family is set.
+        """
         native = CameraModel.from_fov(self.camera_width, self.camera_height,
                                       hfov_deg=self.camera_hfov_deg, dist=np.array(self.camera_dist))
         native.K[0, 2] += self.camera_principal_offset_px[0]
         native.K[1, 2] += self.camera_principal_offset_px[1]
-        return native if self.camera_scale == 1.0 else native.scaled(self.camera_scale)
+        lens = _with_terms(native, self.camera_k4, self.camera_p3, self.camera_prism)
+        return lens if self.camera_scale == 1.0 else lens.scaled(self.camera_scale)
+
+    def camera_model(self) -> CameraModel:
+        """The camera's true intrinsics at the rendered resolution, in the estimators' model.
+
+        The lens itself on the ideal rig; otherwise the best fit of the five-coefficient model to
+        the true lens (:meth:`sim.optics.lens.SimLens.fitted_model`), the closest any calibration
+        can come.
+        """
+        return _fitted(self.camera_lens())
+
+    def projector_lens(self) -> CameraModel | SimLens:
+        """The projector's true lens (an inverse camera), principal point at ``projector_principal_y``."""
+        native = CameraModel.from_fov(self.projector_width, self.projector_height,
+                                      hfov_deg=self.projector_hfov_deg, dist=np.array(self.projector_dist))
+        if self.projector_principal_y != 0.5:
+            native.K[1, 2] = self.projector_principal_y * self.projector_height - 0.5
+        return _with_terms(native, self.projector_k4, self.projector_p3, self.projector_prism)
 
     def projector_model(self) -> CameraModel:
-        """The projector's true intrinsics (an inverse camera)."""
-        return CameraModel.from_fov(self.projector_width, self.projector_height,
-                                    hfov_deg=self.projector_hfov_deg, dist=np.array(self.projector_dist))
+        """The projector's true intrinsics in the estimators' model (see :meth:`camera_model`)."""
+        return _fitted(self.projector_lens())
 
     def target(self) -> np.ndarray:
         """The point on the axis both devices look at, in the rig frame."""
@@ -165,7 +276,14 @@ class SimRigConfig:
     def _rig_from_projector(self) -> np.ndarray:
         right = self._rig_from_camera()[:3, 0]
         eye = self._rig_from_camera()[:3, 3] + self.baseline_m * right
-        return frames.look_at(eye, self.target())
+        pose = frames.look_at(eye, self.target())
+        if self.projector_principal_y != 0.5:
+            # An upward throw: the image centre lies above the optical axis, so the projector is
+            # pitched down until the centre of its image falls on the target.
+            k = self.projector_lens().K
+            up = (k[1, 2] - (self.projector_height - 1) / 2.0) / k[1, 1]
+            pose[:3, :3] = pose[:3, :3] @ frames.rotation_about_axis([1.0, 0.0, 0.0], -np.arctan(up))
+        return pose
 
     def _rig_from_right_camera(self) -> np.ndarray:
         right = self._rig_from_camera()[:3, 0]
@@ -213,11 +331,60 @@ class SimRigConfig:
         return RigCalibration(camera=self.camera_model(), projector=self.projector_model(),
                               camera_from_projector=self.camera_from_projector(),
                               camera_from_base=self.camera_from_base(), source="simulated-truth",
-                              projector_gamma=float(self.projector_gamma),
+                              projector_gamma=self.effective_projector_gamma(),
                               stereo=self.stereo_pair() if self.stereo else None)
+
+    # The projector's response.
+    def projector_light(self, values: np.ndarray, channel: int | None = None) -> np.ndarray:
+        """Relative light (1 at full white) of pixel values in [0, 1] (float32 array), for a grey
+        image (``channel`` None) or one colour channel: the response curve, the channel's gain and
+        gamma factor, and the black level ``light = black + (1 - black) * gain * curve(v)``."""
+        v = np.asarray(values, dtype=np.float32)
+        gamma = self.projector_gamma * (1.0 if channel is None else self.projector_channel_gamma[channel])
+        if self.projector_response == "srgb":     # IEC 61966-2-1 transfer curve; gamma sets its exponent
+            curve = np.where(v <= 0.04045, v / np.float32(12.92),
+                             ((v + np.float32(0.055)) / np.float32(1.055)) ** np.float32(gamma))
+        else:
+            curve = v ** np.float32(gamma)
+        gain = 1.0 if channel is None else self.projector_channel_gain[channel]
+        black = self.projector_black_level
+        if gain == 1.0 and black == 0.0:
+            return curve.astype(np.float32, copy=False)
+        return (np.float32(black) + np.float32((1.0 - black) * gain) * curve).astype(np.float32)
+
+    def effective_projector_gamma(self) -> float:
+        """The exponent of the power law closest to the true response above the black level.
+
+        ``projector_gamma`` itself for a pure power law; for the sRGB curve a least-squares fit in
+        log space over grey levels 16..255 (as :func:`calibration.projector_response` fits one).
+        """
+        if self.projector_response == "power":
+            return float(self.projector_gamma)
+        v = np.arange(16, 256) / 255.0
+        rel = (self.projector_light(v).astype(np.float64) - self.projector_black_level) \
+            / (1.0 - self.projector_black_level)
+        return float(np.sum(np.log(rel) * np.log(v)) / np.sum(np.log(v) ** 2))
 
     # Photometry.
     def sensitivity_e_per_s(self) -> float:
         """Photo-electrons per second for unit relative radiance (albedo x irradiance)."""
         linear = self.reference_level ** (1.0 / self.gamma)
         return linear * self.full_well_e / (0.75 * (1.0 + self.ambient) * self.camera_exposure_s)
+
+
+def _with_terms(native: CameraModel, k4: float, p3: float, prism) -> CameraModel | SimLens:
+    """``native`` itself without terms beyond OpenCV's five coefficients, else the :class:`SimLens`."""
+    if not (k4 or p3 or any(prism)):
+        return native
+    d = np.zeros(5)
+    if native.dist.size not in (0, 4, 5):
+        raise ValueError("the simulated lens's extra terms extend a 4- or 5-coefficient distortion, "
+                         f"not {native.dist.size} coefficients")
+    d[: native.dist.size] = native.dist
+    k1, k2, p1, p2, k3 = d
+    return SimLens(native.width, native.height, native.K,
+                   LensDistortion((k1, k2, k3, k4), (p1, p2, p3), tuple(prism)))
+
+
+def _fitted(lens: CameraModel | SimLens) -> CameraModel:
+    return lens if isinstance(lens, CameraModel) else lens.fitted_model()

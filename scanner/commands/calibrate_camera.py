@@ -61,7 +61,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="existing rig calibration JSON whose camera is replaced (other parts kept)")
     p.add_argument("--dist-coefficients", type=int, choices=(4, 5, 8), default=5,
                    help="distortion coefficients to fit (default 5: k1 k2 p1 p2 k3)")
-    p.add_argument("--no-blur-check", action="store_true", help="keep views however blurred")
+    p.add_argument("--max-sharpness", type=float, default=None, metavar="PX",
+                   help="leave out views whose board edges are wider than PX (10-90%% rise); by default a "
+                        "blurred view is kept (its corners get a wider window and its residuals are judged "
+                        "against its blur)")
+    p.add_argument("--no-blur-check", action="store_true", help=argparse.SUPPRESS)   # the default now
     return p
 
 
@@ -75,6 +79,10 @@ def print_camera(label: str, result) -> None:
     for name, reason in result.rejected.items():
         print(f"  left out {name}: {reason}")
     print(f"  corners cover {result.coverage * 100:.0f}% of the image")
+    field = getattr(result, "residual_field", None)
+    if field is not None:
+        print(f"  residual field ({field.grid[0]}x{field.grid[1]} cells): systematic {field.systematic_rms_px:.3f} px "
+              f"(noise alone would leave about {field.noise_rms_px:.3f} px)")
     if result.hint:
         print(f"  hint: {result.hint}")
 
@@ -88,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     base = None if args.calibration is None else RigCalibration.load(args.calibration)
     images = load_images(args.images)
     options = IntrinsicsOptions(dist_coefficients=args.dist_coefficients,
-                                max_sharpness_px=None if args.no_blur_check else IntrinsicsOptions.max_sharpness_px)
+                                max_sharpness_px=None if args.no_blur_check else args.max_sharpness)
     result = calibrate_camera(images, board, options=options)
     if base is None:
         rig = RigCalibration(camera=result.camera, source="estimated")

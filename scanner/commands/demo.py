@@ -41,6 +41,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="simulated camera width in pixels (default 1280; same optics at any width)")
     demo.add_argument("--voxel-mm", type=positive_float, default=None,
                       help="fusion voxel size in mm (default: from the camera's resolution)")
+    demo.add_argument("--rig-profile", choices=("ideal", "realistic", "harsh"), default="realistic",
+                      help="how hard the simulated rig is: realistic (default: lenses, defocus, a real "
+                           "projector's response and latency, sensor patterns, axis wobble, a misprinted "
+                           "board), ideal (the estimators' own models) or harsh")
     demo.add_argument("--rig-option", action="append", default=[], metavar="NAME=VALUE",
                       help="change a setting of the simulated rig, e.g. ambient=0.3 or object_colour=patches "
                            "(repeatable)")
@@ -74,16 +78,30 @@ def run(args: argparse.Namespace) -> int:
                                   voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
                                   rig_options=name_values(args.rig_option, option="--rig-option"),
                                   method_options=name_values(args.method_option, option="--method-option"),
-                                  register=False if args.no_registration else None, true_calibration=args.true_calibration))
+                                  register=False if args.no_registration else None, true_calibration=args.true_calibration,
+                                  rig_profile=args.rig_profile))
     acc = report["accuracy"]
+    genus = report.get("genus", {})
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
-          f"watertight: {report['mesh']['watertight']}; method {report['method']})")
+          f"watertight: {report['mesh']['watertight']}, genus {genus.get('mesh')} (truth {genus.get('truth')}); "
+          f"method {report['method']}, rig profile {report.get('rig_profile')})")
+    seen = report.get("observed")
+    if seen and seen["accuracy_median_m"] is not None:
+        print(f"over the observed surface ({seen['observed_share'] * 100:.1f}% of the object): median "
+              f"{seen['accuracy_median_m'] * 1000:.3f} mm ({seen['relative_to_diagonal']['accuracy_median'] * 100:.4f}% "
+              f"of the diagonal), completeness {seen['completeness'] * 100:.1f}% within "
+              f"{seen['threshold_m'] * 1000:.2f} mm, F-score {seen['f_score']:.3f}")
+    synth = report.get("synthesised")
+    if synth:
+        print(f"synthesised, not measured: {synth['synthesised_area_m2'] * 1e4:.1f} cm2 = "
+              f"{synth['synthesised_share'] * 100:.1f}% of the mesh (platform closure "
+              f"{synth['platform_closure_share'] * 100:.1f}%, filled holes {synth['filled_share'] * 100:.1f}%)")
     if acc["accuracy_median_m"] is not None:
-        print(f"accuracy vs ground truth: median {acc['accuracy_median_m'] * 1000:.3f} mm "
+        print(f"whole mesh vs whole truth: median {acc['accuracy_median_m'] * 1000:.3f} mm "
               f"({acc['relative_to_diagonal']['accuracy_median'] * 100:.4f}% of the diagonal), "
               f"completeness {acc['completeness'] * 100:.1f}% within {acc['threshold_m'] * 1000:.2f} mm, "
               f"F-score {acc['f_score']:.3f}")
-    true = report.get("accuracy_true_calibration")
+    true = report.get("observed_true_calibration") or report.get("accuracy_true_calibration")
     if true and true.get("accuracy_median_m"):
         print(f"with the true calibration instead of the estimated one: median "
               f"{true['accuracy_median_m'] * 1000:.3f} mm (estimated/true "

@@ -1,6 +1,10 @@
 """The demo's calibration: a simulated calibration session, as a user would run one on a real rig.
 
-Camera, projector, projector response and turntable axis come from
+As a user does: the board is printed and its squares measured (a printer is not exact; the
+measured size is what ``--board`` is given), the projector's latency is measured
+(:func:`scanner.rig_calibration.projector_latency.measure_latency`, kept in
+``projector_latency.json`` so a re-run does not measure again), then camera, projector,
+projector response and turntable axis come from
 :func:`scanner.rig_calibration.session.run_calibration_session`; with
 ``lasers=True`` the laser planes too, from the board crossed by each laser
 (:mod:`scanner.rig_calibration.laser_session`). Cameras narrower than
@@ -12,9 +16,13 @@ Finished parts in the folder are reused.
 
 from __future__ import annotations
 
+import json
+import logging
 from collections.abc import Callable
+from dataclasses import asdict, replace
 from pathlib import Path
 
+from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from drivers.rig import Rig
@@ -23,14 +31,51 @@ from scanner.rig_calibration.laser_session import (
     capture_laser_calibration,
     with_laser_planes,
 )
-from scanner.rig_calibration.session import run_calibration_session
+from scanner.rig_calibration.projector_latency import LatencyResult, measure_latency
+from scanner.rig_calibration.session import CalibrationSessionOptions, run_calibration_session
+
+log = logging.getLogger(__name__)
 
 #: Narrowest camera the calibration session is run at (board corners need ~20 px squares).
 MIN_CALIBRATION_WIDTH = 480
 
 
+def _board_as_measured(rig: Rig, options: CalibrationSessionOptions) -> CalibrationSessionOptions:
+    """The user prints the board of ``options`` and passes the square size they measure on the print."""
+    operator = rig.operator
+    if not (hasattr(operator, "print_board") and hasattr(operator, "measured_board")):
+        return options
+    operator.print_board(options.board)
+    measured = operator.measured_board()
+    log.info("board printed from %s; its squares measure %s", options.board, measured)
+    return replace(options, board=measured)
+
+
+def _latency(folder: Path, rig: Rig) -> LatencyResult | None:
+    """The projector's latency (measured once; the result is kept in the folder)."""
+    if rig.projector is None:
+        return None
+    path = folder / "projector_latency.json"
+    if path.exists():
+        d = json.loads(path.read_text())
+        result = LatencyResult(int(d["frames"]), tuple(d["per_change_frames"]), float(d["contrast"]),
+                               float(d["lit_fraction"]), d.get("frame_period_s"))
+    else:
+        result = measure_latency(rig.camera, rig.projector)
+        folder.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps(asdict(result), indent=1))
+    log.info("projector latency: %d camera frame(s)", result.frames)
+    if rig.calibration is not None:
+        result.store_in(rig.calibration)       # the capture discards that many frames per pattern
+    return result
+
+
 def _calibrate(folder: Path, rig: Rig, lasers: bool) -> RigCalibration:
-    calibration = run_calibration_session(folder, rig)
+    options = _board_as_measured(rig, CalibrationSessionOptions())
+    latency = _latency(folder, rig)
+    calibration = run_calibration_session(folder, rig, options=options)
+    if latency is not None:
+        latency.store_in(calibration)
     if lasers:
         laser_folder = folder / "laser"
         if not (laser_folder / "laser_calibration.json").exists():

@@ -70,10 +70,11 @@ def registration_report(session: Session, result, calibration: RigCalibration,
 
 
 def method_row(method: str, report: dict) -> dict:
-    """One row of the methods' comparison table."""
-    acc = report["accuracy"]
+    """One row of the methods' comparison table: figures over the observed surface when known."""
+    acc = report.get("observed") or report["accuracy"]
     rel = acc.get("relative_to_diagonal", {})
-    true = report.get("accuracy_true_calibration", {})
+    true = report.get("observed_true_calibration") or report.get("accuracy_true_calibration", {})
+    synth = report.get("synthesised", {})
     return {
         "method": method,
         "views": report["views"],
@@ -82,7 +83,9 @@ def method_row(method: str, report: dict) -> dict:
         "median_pct_diagonal": None if rel.get("accuracy_median") is None else rel["accuracy_median"] * 100,
         "completeness": acc.get("completeness"),
         "f_score": acc.get("f_score"),
+        "synthesised_share": synth.get("synthesised_share"),
         "watertight": report["mesh"].get("watertight"),
+        "genus": report.get("genus", {}).get("mesh"),
         "median_mm_true_calibration": None if true.get("accuracy_median_m") is None
         else true["accuracy_median_m"] * 1000,
         "capture_s": report["timings_s"].get("capture"),

@@ -42,7 +42,7 @@ from calibration.rig_calibration import RigCalibration
 from drivers.registry import open_rig
 from scanner import __version__
 from scanner.demo.calibration import calibrate_sim_rig
-from scanner.demo.evaluation import evaluate_mesh
+from scanner.demo.evaluation import evaluate_mesh, evaluate_observed, genus, observed_fraction
 from scanner.demo.report import (
     calibration_report,
     json_default,
@@ -50,6 +50,7 @@ from scanner.demo.report import (
     registration_report,
     write_previews,
 )
+from scanner.fusion.support import measured_points, mesh_support
 from scanner.io.ply import read_ply
 from scanner.methods import method_names
 from scanner.sessions.reconstruct import default_options, reconstruct_session
@@ -93,6 +94,8 @@ class DemoOptions:
         stations, and the turntable's small per-move errors average out within a sector).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
+    rig_profile : {"realistic", "ideal", "harsh"}
+        How hard the simulated rig is (:mod:`sim.profiles`); ``rig_options`` change single settings on top.
     """
 
     out_dir: Path
@@ -108,6 +111,7 @@ class DemoOptions:
     method_options: dict = field(default_factory=dict)
     register: bool | None = None
     true_calibration: bool = False
+    rig_profile: str = "realistic"
 
     def views_for(self, method: str) -> int:
         return self.views if self.views is not None else DEFAULT_VIEWS.get(method, STRUCTURED_LIGHT_VIEWS)
@@ -138,7 +142,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
     if options.method_options:
         lines.append("[scan.options]")
         lines += [f"{k} = {_toml(v)}" for k, v in options.method_options.items()]
-    lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}"]
+    lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}",
+              f"profile = {_toml(options.rig_profile)}"]
     if options.camera_width is not None:
         lines.append(f"camera_width = {int(options.camera_width)}")
     if options.object_path is not None:
@@ -152,7 +157,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
 
 def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None):
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.camera_width, **_method_rig_options(options, method))
+                    camera_width=camera_width or options.camera_width, profile=options.rig_profile,
+                    **_method_rig_options(options, method))
 
 
 def _check_settings(out: Path, options: DemoOptions) -> None:
@@ -216,15 +222,41 @@ def run_demo(options: DemoOptions) -> dict:
         "registration": main["registration"],
         "mesh": main["mesh"],
         "accuracy": main["accuracy"],
+        "observed": main.get("observed"),
+        "synthesised": main["synthesised"],
+        "genus": main["genus"],
+        "rig_profile": options.rig_profile,
         "methods": {m: r for m, r in reports.items()},
         "comparison": [method_row(m, r) for m, r in reports.items()],
     }
     if not options.true_calibration:
         report["accuracy_true_calibration"] = main["accuracy_true_calibration"]
-        report["calibration"] = calibration_report(calibration, true_calibration, main["accuracy"],
-                                                   main["accuracy_true_calibration"])
+        report["observed_true_calibration"] = main.get("observed_true_calibration")
+        report["calibration"] = calibration_report(calibration, true_calibration, main.get("observed") or main["accuracy"],
+                                                   main.get("observed_true_calibration")
+                                                   or main["accuracy_true_calibration"])
     write_text_atomic(out / "report.json", json.dumps(report, indent=2, default=json_default))
     return report
+
+
+def honest_figures(result, truth, ground_truth: Path, recon) -> dict:
+    """The report's figures over what was observed, and apart what was synthesised, with the genus.
+
+    ``observed``: accuracy of the measured mesh and completeness of the observed true surface
+    (:func:`scanner.demo.evaluation.evaluate_observed`); ``synthesised``: areas and shares of
+    the mesh no measurement supports (:mod:`scanner.fusion.support`); ``genus``: of the mesh and
+    of the truth.
+    """
+    rim = max(recon.max_rim_height_m, 6 * recon.voxel_m)
+    support = mesh_support(result.vertices, result.triangles, measured_points(result.scans),
+                           radius_m=2.0 * recon.voxel_m, closure_height_m=rim)
+    out = {"synthesised": support.summary(),
+           "genus": {"mesh": genus(result.vertices, result.triangles), "truth": genus(truth.vertices, truth.triangles)}}
+    observed = observed_fraction(ground_truth, len(truth.triangles))
+    if observed is not None:
+        out["observed"] = evaluate_observed(result.vertices, result.triangles, support.measured, truth.vertices,
+                                            truth.triangles, observed).to_dict()
+    return out
 
 
 def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration: RigCalibration,
@@ -251,6 +283,7 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     truth = read_ply(folder / "ground_truth" / "object_placed.ply")
     t = time.perf_counter()
     accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles)
+    honest = honest_figures(result, truth, folder / "ground_truth", recon)
     timings["evaluation"] = time.perf_counter() - t
     write_previews(folder / "previews", result)
     report = {
@@ -263,7 +296,7 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
                        for k, v in result.stage_s_per_view.items() if v},
         "points": {"per_scan": [s.count for s in result.scans], "total": int(sum(s.count for s in result.scans))},
         "registration": registration_report(session, result, calibration, true_calibration),
-        "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(),
+        "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(), **honest,
     }
     if calibration is not true_calibration:
         # Ground truth, for the report only: the same frames reconstructed with the true calibration.
@@ -272,6 +305,9 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
                                    calibration=true_calibration, work_dir=folder / "true_calibration")
         report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
                                                             truth.triangles).to_dict()
+        twin_honest = honest_figures(twin, truth, folder / "ground_truth", recon)
+        if "observed" in twin_honest:
+            report["observed_true_calibration"] = twin_honest["observed"]
         timings["reconstruct_true_calibration"] = time.perf_counter() - t
     write_text_atomic(folder / "report.json", json.dumps(report, indent=2, default=json_default))
     return report

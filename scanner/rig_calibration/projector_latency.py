@@ -13,7 +13,8 @@ discard after each pattern (``settle_frames``).
 Only the pixels the projector lights are looked at: a first white/black pair
 finds them (those brightening by at least half the 99th percentile of the
 change), so a projector covering part of the image still measures cleanly.
-The result is the median over all changes, rounded up; the spread is kept
+The result is the largest latency over all changes (a projector's latency jitters, and a frame
+too few corrupts whole views while one too many only costs a frame of time); the spread is kept
 as a quality figure. Hand-written because it is a few lines of statistics on
 image means, tied to the device interfaces.
 """
@@ -21,7 +22,6 @@ image means, tied to the device interfaces.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +43,7 @@ class LatencyResult:
     Attributes
     ----------
     frames : int
-        Camera frames to discard after showing a pattern (median over changes, rounded up).
+        Camera frames to discard after showing a pattern (the most any change needed).
     per_change_frames : tuple of int
         The latency of each white/black change, in the order measured.
     contrast : float
@@ -159,7 +159,7 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
                                    f"to {name}; raise max_frames (the projector or camera is slower)")
             per_change.append(k)
     projector.blank()
-    frames = math.ceil(float(np.median(per_change)))
+    frames = int(max(per_change))
     steps = np.diff(np.asarray(stamps, dtype=float))
     period = float(np.median(steps)) if steps.size and np.median(steps) > 0 else None
     result = LatencyResult(frames, tuple(per_change), float(np.median(contrasts)), float(lit.mean()), period)

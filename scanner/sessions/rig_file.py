@@ -9,7 +9,7 @@
     [laser]      backend = ..., same port as the turntable: the same board drives both
     [scan]       method, views or angles_deg, exposures_s, working volume, [scan.options]
     [faults]     the fields of scanner.sessions.capture.FaultPolicy
-    [sim]        object, up, seed, camera_width, [sim.options]: used when any backend is "sim"
+    [sim]        object, up, seed, camera_width, profile, [sim.options]: used when any backend is "sim"
 
 A device's settings are the keyword arguments of its driver class (checked
 against the class's signature when its module can be imported). Real drivers
@@ -97,12 +97,17 @@ class ScanSection:
 
 @dataclass(frozen=True)
 class SimSection:
-    """The ``[sim]`` section: the simulated world's object and settings."""
+    """The ``[sim]`` section: the simulated world's object and settings.
+
+    ``profile`` names a rig profile of the simulator (``ideal``, ``realistic``, ``harsh``; None:
+    the simulator's default, ideal); ``[sim.options]`` change single settings on top of it.
+    """
 
     object: Path | None = None
     up: str = "z"
     seed: int = 0
     camera_width: int | None = None
+    profile: str | None = None
     options: tuple[tuple[str, Any], ...] = ()
 
 
@@ -294,6 +299,8 @@ def _open_sim(rig_file: RigFile) -> Rig:
     sim = rig_file.sim or SimSection()
     kwargs: dict[str, Any] = {"object_path": sim.object, "up": sim.up, "seed": sim.seed,
                               "camera_width": sim.camera_width, **dict(sim.options)}
+    if sim.profile is not None:
+        kwargs["profile"] = sim.profile
     names = {p.split("://", 1)[1].split("?", 1)[0] or "default"
              for p in (d.port for d in rig_file.devices() if d.port) if p.startswith("sim-")}
     if len(names) > 1:

@@ -29,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.atomic_io import write_text_atomic
+from calibration.atomic_io import atomic_path, write_text_atomic
 from calibration.errors import ScannerError
 from drivers.rig import Rig
 from scanner import __version__
@@ -112,10 +112,20 @@ def _ground_truth(session: Session, rig: Rig):
         v, f = rig.ground_truth.object_mesh()
         write_ply(gt / "object_placed.ply", v, f, comments=["ground truth: the object as placed by the simulator"])
 
+    truth = rig.ground_truth
+    observed = getattr(truth, "observed_samples", None)
+    light = "laser" if session.manifest.method == "laser" else "projector"
+    step_deg = 360.0 / max(len(session.manifest.stations), 1)
+
     def hook(record: StationRecord) -> None:
-        write_text_atomic(gt / f"station_{record.index:03d}.json",
-                          json.dumps({"index": record.index, "true_angle_deg": rig.ground_truth.turntable_angle_deg(),
-                                      "reported_angle_deg": record.angle_deg}))
+        station = {"index": record.index, "true_angle_deg": truth.turntable_angle_deg(),
+                   "reported_angle_deg": record.angle_deg}
+        if hasattr(truth, "camera_from_turntable"):
+            station["camera_from_turntable"] = np.asarray(truth.camera_from_turntable()).tolist()
+        if observed is not None:     # which parts of the true surface this station saw lit (for the report)
+            with atomic_path(gt / f"observed_{record.index:03d}.npy") as tmp, open(tmp, "wb") as f:
+                np.save(f, np.packbits(observed(light, band_deg=step_deg)))
+        write_text_atomic(gt / f"station_{record.index:03d}.json", json.dumps(station))
     return hook
 
 

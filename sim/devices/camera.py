@@ -56,14 +56,14 @@ class SimCamera(Camera):
             raise DeviceTimeoutError(f"{self.name}: a frame takes {duration_s:.3f} s (exposure plus "
                                      f"readout) but the timeout is {timeout_s:.3f} s; raise timeout_s")
         start_s = self._clock.now_s
-        key = self._renderer.world.state_key() + np.float64(self._exposure_s).tobytes() \
+        key = self._renderer.frame_state_key(start_s, self._exposure_s) + np.float64(self._exposure_s).tobytes() \
             + np.float64(self._gain).tobytes()
         repeat = self._repeats.get(key, 0)
         self._repeats[key] = repeat + 1
         noise_id = int.from_bytes(hashlib.blake2b(key + repeat.to_bytes(4, "little"), digest_size=7).digest(),
                                   "little")
         image = self._renderer.render(exposure_s=self._exposure_s, gain=self._gain,
-                                      sequence=noise_id, seed=self._seed)
+                                      sequence=noise_id, seed=self._seed, start_s=start_s)
         self._clock.advance(duration_s)
         frame = Frame(image=image, timestamp_s=start_s, sequence=self._sequence,
                       exposure_s=self._exposure_s, gain=self._gain)

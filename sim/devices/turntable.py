@@ -5,16 +5,18 @@ exactly; the device reports the last commanded angle, i.e. ``m - m_home``
 (zero where :meth:`home` was called).
 The platform's true angle, written into the world, is
 
-    true = m + backlash + error
+    true = m + backlash + error + drive(m)
 
-where ``backlash`` is 0 after a move in the positive direction and
+where ``drive(m)`` is the drive's periodic error (:func:`sim.world.mechanics.drive_error_deg`, 0
+on the ideal rig) and ``backlash`` is 0 after a move in the positive direction and
 ``+backlash_deg`` after a move in the negative direction (the platform lags
 behind the motor by the gear play; a zero-length move keeps the previous
 direction, and the stage starts as if it had last moved positively), and
 ``error`` is drawn from N(0, ``angle_error_std_deg``) for every move, seeded
 by the seed and the move's target (so a resumed session lands where an
 uninterrupted one did; a move to the current position draws no new error). Homing changes the report,
-not the platform. Moves take virtual time: distance / speed + settling.
+not the platform. The axis's wobble and runout (:mod:`sim.world.mechanics`) follow from the true
+angle; the world applies them. Moves take virtual time: distance / speed + settling.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from drivers.turntable import Turntable
 from sim.clock import VirtualClock
+from sim.world import mechanics
 from sim.world.scene import World
 
 log = logging.getLogger(__name__)
@@ -60,7 +63,8 @@ class SimTurntable(Turntable):
         return self._home_deg
 
     def _update_world(self) -> None:
-        self._world.true_angle_deg = self._motor_deg + self._backlash_now_deg + self._error_deg
+        self._world.true_angle_deg = (self._motor_deg + self._backlash_now_deg + self._error_deg
+                                      + mechanics.drive_error_deg(self._world.config, self._motor_deg))
 
     def _position_deg(self) -> float:
         return self._reported_deg
@@ -84,7 +88,7 @@ class SimTurntable(Turntable):
         """The positioning error of a move to ``target_motor_deg``: seeded by the seed and the target,
         so the same move lands in the same place in any process (a resumed session)."""
         cfg = self._world.config
-        key = int(round(target_motor_deg * 1e6)) & 0xFFFFFFFFFFFF
+        key = round(target_motor_deg * 1e6) & 0xFFFFFFFFFFFF
         return float(np.random.default_rng([self._seed, 2, key]).normal(0.0, cfg.angle_error_std_deg))
 
     def _home(self) -> None:

@@ -2,7 +2,7 @@
 
 The same mechanical model as :mod:`sim.devices.turntable`: the platform's true angle is
 
-    true = motor + backlash + error
+    true = motor + backlash + error + drive(motor)
 
 with ``backlash`` 0 after a move in the positive direction and
 ``+backlash_deg`` after a negative one (the stage starts as if it had last
@@ -10,7 +10,8 @@ moved positively), and ``error`` drawn from N(0, ``angle_error_std_deg``) at
 the end of every move (seeded). The motor angle is physical: it survives the
 firmware being reset or reopened, as the platform does not move when a board
 reboots. The numbers come from the world's :class:`~sim.rig_config.SimRigConfig`
-(``backlash_deg``, ``angle_error_std_deg``); a free-standing platform (no world)
+(``backlash_deg``, ``angle_error_std_deg``, and the drive's periodic error of
+:func:`sim.world.mechanics.drive_error_deg`); a free-standing platform (no world)
 is ideal unless told otherwise.
 """
 
@@ -20,6 +21,7 @@ import logging
 
 import numpy as np
 
+from sim.world import mechanics
 from sim.world.scene import World
 
 log = logging.getLogger(__name__)
@@ -68,6 +70,8 @@ class Platform:
                            if self.angle_error_std_deg > 0 else 0.0)
         self.motor_deg = float(motor_deg)
         true = self.motor_deg + self._backlash_now_deg + self._error_deg
+        if self.world is not None:
+            true += mechanics.drive_error_deg(self.world.config, self.motor_deg)
         if self.world is not None:
             self.world.true_angle_deg = true
         else:

@@ -49,6 +49,7 @@ from scipy.special import ndtr
 from calibration import frames
 from calibration.rig_calibration import LaserPlane
 from sim.rig_config import SimRigConfig
+from sim.world import mechanics
 
 _SHADOW_TNEAR_M = 2e-5
 _PRESELECT_M = 0.02          # only points this close to a sheet are considered at all
@@ -250,7 +251,7 @@ class LaserSheetSource:
     def _shadowed(self, p_cam: np.ndarray, light_cam: np.ndarray, angle_deg: float,
                   rig_from_camera: np.ndarray) -> np.ndarray:
         """(K,) bool: something lies between the points (camera frame) and the laser's apex."""
-        tt_from_cam = frames.rotation_z(-angle_deg) @ rig_from_camera
+        tt_from_cam = mechanics.turntable_from_rig(self.world.config, angle_deg) @ rig_from_camera
         rays = np.empty((len(p_cam), 6), np.float32)
         rays[:, :3] = frames.apply(tt_from_cam, p_cam)
         rays[:, 3:] = frames.rotate(tt_from_cam, light_cam)
@@ -258,7 +259,8 @@ class LaserSheetSource:
                                                tnear=_SHADOW_TNEAR_M).numpy().astype(bool)
         board = getattr(self.world, "board", None)
         if board is not None:
-            board_from_cam = frames.invert(board.rig_from_board(angle_deg)) @ rig_from_camera
+            board_from_cam = frames.invert(board.rig_from_board(
+                mechanics.rig_from_turntable(self.world.config, angle_deg))) @ rig_from_camera
             hit |= board.occludes(frames.apply(board_from_cam, p_cam), frames.rotate(board_from_cam, light_cam),
                                   tnear=_SHADOW_TNEAR_M)
         return hit

@@ -50,6 +50,7 @@ A renderer renders one camera: the rig's main camera by default, or any other
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from dataclasses import dataclass
@@ -59,9 +60,11 @@ import numpy as np
 import open3d as o3d
 
 from calibration import frames
-from sim.render import light_transport
+from sim.optics.defocus import BlurLevels, blur, coc_sigma_px, coma, levels_spanning
+from sim.render import light_transport, projector_light, sensor
 from sim.world import board as board_prop
-from sim.world.scene import World
+from sim.world import mechanics
+from sim.world.scene import ProjectorState, World
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +129,10 @@ class ViewGeometry:
     scene_version: int = 0
     albedo_rgb: np.ndarray | None = None
     surface: light_transport.SurfaceMaps | None = None
+    #: (K,) projector-frame depth of the hits (for the projector's defocus).
+    projector_depth: np.ndarray | None = None
+    #: The realism path's per-view blur weights (camera, projector), made on first use.
+    blur_levels: dict | None = None
 
     def image(self, values: np.ndarray, fill, dtype=None) -> np.ndarray:
         """Scatter per-hit ``values`` ((K,) or (K, C)) into an image, ``fill`` elsewhere."""
@@ -154,8 +161,8 @@ class Renderer:
                  noise_stream: int = 1) -> None:
         self.world = world
         cfg = world.config
-        self.camera = cfg.camera_model() if camera_model is None else camera_model
-        self.projector = cfg.projector_model()
+        self.camera = cfg.camera_lens() if camera_model is None else camera_model
+        self.projector = cfg.projector_lens()
         if rig_from_camera is None:
             self._rig_from_camera = frames.invert(cfg.camera_from_base())
             self._camera_from_projector = cfg.camera_from_projector()
@@ -172,6 +179,13 @@ class Renderer:
         self._out_dtype = np.uint8 if cfg.bit_depth <= 8 else np.uint16
         x = np.linspace(0.0, 1.0, 1 << _LUT_BITS)
         self._lut = np.round(x ** cfg.gamma * levels).astype(self._out_dtype)
+        self._realism = realism_on(cfg)
+        if self._realism:
+            self._projector_levels = projector_light.levels(cfg, float(self.projector.K[0, 0]))
+            self._camera_levels = _camera_levels(cfg, float(self.camera.K[0, 0]))
+            self._light_cache: list[tuple[int, list[np.ndarray] | None]] = []
+            self._radiance_cache: list[tuple[ViewGeometry, tuple, np.ndarray]] = []
+            self._patterns: tuple | None = None
 
     @property
     def rig_from_camera(self) -> np.ndarray:
@@ -196,7 +210,7 @@ class Renderer:
 
     def _compute_geometry(self, angle_deg: float) -> ViewGeometry:
         world, cfg, cam, proj = self.world, self.world.config, self.camera, self.projector
-        tt_from_cam = frames.rotation_z(-angle_deg) @ self._rig_from_camera
+        tt_from_cam = mechanics.turntable_from_rig(cfg, angle_deg) @ self._rig_from_camera
         rays_cam = cam.pixel_rays().reshape(-1, 3)
         rays = np.empty((rays_cam.shape[0], 6), np.float32)
         rays[:, :3] = tt_from_cam[:3, 3]
@@ -208,7 +222,8 @@ class Renderer:
             idx = np.flatnonzero(np.isfinite(t))
             on_board = np.zeros(len(idx), bool)
         else:   # merge the board's exact hits with the scene's: nearest wins
-            board_from_cam = frames.invert(frames.invert(self._rig_from_camera) @ board.rig_from_board(angle_deg))
+            rig_from_board = board.rig_from_board(mechanics.rig_from_turntable(cfg, angle_deg))
+            board_from_cam = frames.invert(frames.invert(self._rig_from_camera) @ rig_from_board)
             t_board, n_board = board_prop.camera_hits(board, board_from_cam, rays_cam)
             nearer = t_board < t
             t = np.where(nearer, t_board, t)
@@ -255,7 +270,7 @@ class Renderer:
         geometry = ViewGeometry(
             angle_deg=angle_deg, shape=cam.shape, index=idx, geometry_id=gid, points_camera=p_cam,
             normals_camera=n_cam, albedo=albedo, projector_xy=uv, lit=lit,
-            map_x=None, map_y=None, projector_gain=None, ambient_term=None)
+            map_x=None, map_y=None, projector_gain=None, ambient_term=None, projector_depth=z)
         uv_lit = np.where(lit[:, None], uv, _OUTSIDE).astype(np.float32)
         geometry.map_x = geometry.image(uv_lit[:, 0], _OUTSIDE)
         geometry.map_y = geometry.image(uv_lit[:, 1], _OUTSIDE)
@@ -283,7 +298,8 @@ class Renderer:
                 self._pattern = cv2.GaussianBlur(lin, (0, 0), sigma) if sigma > 0 else lin
         return self._pattern
 
-    def render(self, *, exposure_s: float, gain: float, sequence: int, seed: int) -> np.ndarray:
+    def render(self, *, exposure_s: float, gain: float, sequence: int, seed: int,
+               start_s: float | None = None) -> np.ndarray:
         """One camera frame of the current world state.
 
         Parameters
@@ -293,11 +309,16 @@ class Renderer:
         sequence : int
             Frame number; with ``seed`` it selects the noise.
         seed : int
+        start_s : float, optional
+            Virtual time the exposure starts (for a projector that is not blocking, whose output
+            may change during the frame); None: the image last given is on throughout.
 
         Returns
         -------
         (H, W) or (H, W, 3) array, uint8 (``bit_depth`` <= 8) or uint16.
         """
+        if self._realism:
+            return self._render_realistic(exposure_s, gain, sequence, seed, start_s)
         cfg = self.world.config
         g = self.geometry()
         light = self._projector_light()
@@ -314,17 +335,33 @@ class Renderer:
             else:
                 radiance = cv2.multiply(light, g.projector_gain)
                 cv2.add(radiance, g.ambient_term, dst=radiance)
+        radiance = self._other_light(g, radiance)
+        if cfg.camera_blur_px > 0:
+            radiance = cv2.GaussianBlur(radiance, (0, 0), cfg.camera_blur_px)
+        electrons = radiance * np.float32(self._sensitivity * exposure_s)
+        return self._encode(electrons, gain=gain, sequence=sequence, seed=seed)
+
+    def _other_light(self, g: ViewGeometry, radiance: np.ndarray) -> np.ndarray:
+        """Add the world's other light sources (lasers) and the colour camera's crosstalk."""
+        cfg = self.world.config
         for source in self.world.light_sources:
             extra = source.radiance(self, g)
             if extra is not None:
                 radiance = radiance + (extra[..., None] if radiance.ndim == 3 and extra.ndim == 2 else extra)
         if cfg.camera_colour and cfg.colour_crosstalk > 0:
             radiance = light_transport.crosstalk(radiance, cfg.colour_crosstalk)
-        if cfg.camera_blur_px > 0:
-            radiance = cv2.GaussianBlur(radiance, (0, 0), cfg.camera_blur_px)
-        electrons = radiance * np.float32(self._sensitivity * exposure_s)
-        rng = np.random.default_rng([int(seed), self._noise_stream, int(sequence)])
-        noise = rng.standard_normal(electrons.shape, dtype=np.float32)
+        return radiance
+
+    def _encode(self, electrons: np.ndarray, *, gain: float, sequence: int, seed: int,
+                noise: np.ndarray | None = None) -> np.ndarray:
+        """Shot and read noise, the full well, gain, gamma encoding and quantisation (``electrons`` is reused).
+
+        ``noise`` (standard normal, ``electrons``' shape) is drawn here unless given.
+        """
+        cfg = self.world.config
+        if noise is None:
+            rng = np.random.default_rng([int(seed), self._noise_stream, int(sequence)])
+            noise = rng.standard_normal(electrons.shape, dtype=np.float32)
         sigma = np.sqrt(electrons + np.float32(cfg.read_noise_e**2))
         electrons += sigma * noise
         np.clip(electrons, 0.0, cfg.full_well_e, out=electrons)
@@ -333,3 +370,150 @@ class Renderer:
         np.minimum(code, np.float32((1 << _LUT_BITS) - 1), out=code)
         code += np.float32(0.5)
         return self._lut[code.astype(np.int32)]
+
+    # The realism path (sim.profiles): defocus, coma, a real projector's light and timing, sensor patterns.
+    def frame_state_key(self, start_s: float | None, exposure_s: float) -> bytes:
+        """The world's state key for a frame exposed from ``start_s`` (what was on the projector's output)."""
+        parts = self._exposure_parts(start_s, exposure_s)
+        if parts is None:
+            return self.world.state_key()
+        if len(parts) == 1 and parts[0][1] is None:
+            return self.world.state_key(projector_digest=parts[0][0].digest)
+        h = hashlib.blake2b(digest_size=8)
+        for state, rows in parts:
+            h.update(state.digest or b"dark")
+            h.update(np.round(rows * 1e4).astype(np.int32).tobytes())
+        return self.world.state_key(projector_digest=h.digest())
+
+    def _exposure_parts(self, start_s: float | None, exposure_s: float):
+        cfg = self.world.config
+        if not self._realism or cfg.projector_blocking or start_s is None:
+            return None
+        window = exposure_s + (cfg.camera_readout_s if cfg.camera_shutter == "rolling" else 0.0)
+        return sensor.row_weights(cfg, self.camera.height, start_s, exposure_s,
+                                  self.world.projector_states(start_s, start_s + window))
+
+    def _render_realistic(self, exposure_s: float, gain: float, sequence: int, seed: int,
+                          start_s: float | None) -> np.ndarray:
+        cfg = self.world.config
+        g = self.geometry()
+        parts = self._exposure_parts(start_s, exposure_s) or [(self.world.projector_timeline[-1], None)]
+        radiance = None
+        for state, rows in parts:
+            r = self._scene_radiance(g, state)
+            if rows is not None:
+                r = r * (rows[:, None] if r.ndim == 2 else rows[:, None, None])
+            radiance = r if radiance is None else radiance + r
+        electrons = radiance * np.float32(self._sensitivity * exposure_s)
+        if self._patterns is None:
+            self._patterns = sensor.fixed_patterns(cfg, self.camera, seed=seed, stream=self._noise_stream)
+        gain_map, offset = self._patterns
+        if gain_map is not None:
+            electrons *= gain_map if electrons.ndim == 2 else gain_map[..., None]
+        if offset is not None:
+            electrons += offset if electrons.ndim == 2 else offset[..., None]
+            np.maximum(electrons, 0.0, out=electrons)
+        return self._encode(electrons, gain=gain, sequence=sequence, seed=seed,
+                            noise=self._bank_noise(electrons.shape, seed=seed, sequence=sequence))
+
+    def _bank_noise(self, shape: tuple[int, ...], *, seed: int, sequence: int) -> np.ndarray:
+        """Standard normal noise for one frame, cut from a bank drawn once per camera.
+
+        Drawing 1.3 million normals costs more than the rest of the sensor model, and the realism
+        path renders more frames (the ones a measured latency discards), so each frame takes a
+        seeded offset into a bank of 2^22 values more than a frame and a seeded sign: within a
+        frame the noise is as independent as drawn noise; one pixel's noise in two frames is
+        independent unless their offsets coincide (probability ~1e-6 per pair).
+        """
+        size = int(np.prod(shape))
+        bank = getattr(self, "_noise_bank", None)
+        if bank is None or len(bank) < size + (1 << 22):
+            bank = np.random.default_rng([int(seed), self._noise_stream, 77]).standard_normal(
+                size + (1 << 22), dtype=np.float32)
+            self._noise_bank = bank
+        rng = np.random.default_rng([int(seed), self._noise_stream, int(sequence)])
+        start = int(rng.integers(0, len(bank) - size))
+        noise = bank[start : start + size].reshape(shape)
+        return -noise if rng.random() < 0.5 else noise
+
+    def _scene_radiance(self, g: ViewGeometry, state: ProjectorState) -> np.ndarray:
+        """Radiance at the sensor (after the lens's blur) with ``state`` on the projector (cached, read-only)."""
+        key = (state.version, tuple(bool(on) for on in self.world.lasers_on))
+        for geometry, k, value in self._radiance_cache:
+            if geometry is g and k == key:
+                return value
+        cfg = self.world.config
+        light = self._sampled_light(g, state)
+        if g.surface is not None:
+            radiance = light_transport.radiance(g, light, cfg)
+        elif light is None:
+            radiance = g.ambient_term.copy()
+        elif light.ndim == 3:
+            radiance = light * g.projector_gain[..., None] + g.ambient_term[..., None]
+        else:
+            radiance = light * g.projector_gain + g.ambient_term
+        radiance = self._other_light(g, radiance)
+        levels = self._blur_levels(g)["camera"]
+        radiance = levels.apply(radiance) if levels is not None else blur(radiance, cfg.camera_blur_px)
+        radiance = coma(radiance, cfg.camera_psf_asymmetry, cfg.camera_psf_tail_px * cfg.camera_scale,
+                        cfg.camera_psf_angle_deg)
+        radiance = np.asarray(radiance, np.float32)
+        radiance.setflags(write=False)
+        self._radiance_cache = [*self._radiance_cache[-2:], (g, key, radiance)]
+        return radiance
+
+    def _sampled_light(self, g: ViewGeometry, state: ProjectorState) -> np.ndarray | None:
+        """The projector's light reaching each camera pixel's point (per unit gain), or None when off."""
+        if state.image is None:
+            return None
+        layers = None
+        for version, value in self._light_cache:
+            if version == state.version:
+                layers = value
+        if layers is None:
+            layers = projector_light.light_levels(self.world.config, state.image, self._projector_levels)
+            self._light_cache = [*self._light_cache[-3:], (state.version, layers)]
+        sampled = [cv2.remap(layer, g.map_x, g.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                   for layer in layers]
+        return self._blur_levels(g)["projector"].blend(sampled)
+
+    def _blur_levels(self, g: ViewGeometry) -> dict:
+        """Per-view weights of the camera's and the projector's blur levels (depend on geometry only)."""
+        if g.blur_levels is None:
+            cfg = self.world.config
+            sigma = projector_light.defocus_sigma_px(cfg, g.projector_depth, float(self.projector.K[0, 0]))
+            out = {"projector": BlurLevels.mix(self._projector_levels, g.image(sigma, np.nan)), "camera": None}
+            if cfg.camera_f_number > 0:
+                depth = g.image(g.points_camera[:, 2], np.nan)
+                far = float(np.nanmax(depth)) if np.isfinite(depth).any() else cfg.camera_distance_m
+                depth = np.where(np.isfinite(depth), depth, far)
+                out["camera"] = BlurLevels.mix(self._camera_levels, _camera_sigma(cfg, depth,
+                                                                                  float(self.camera.K[0, 0])))
+            g.blur_levels = out
+        return g.blur_levels
+
+
+def realism_on(cfg) -> bool:
+    """Whether any effect of the realism path is on (otherwise the renderer is the ideal one, bit for bit)."""
+    return bool(cfg.camera_f_number > 0 or cfg.projector_f_number > 0 or cfg.camera_psf_asymmetry > 0
+                or cfg.projector_psf_asymmetry > 0 or cfg.projector_response != "power"
+                or cfg.projector_black_level > 0 or cfg.projector_flare > 0
+                or tuple(cfg.projector_channel_gain) != (1.0, 1.0, 1.0)
+                or tuple(cfg.projector_channel_gamma) != (1.0, 1.0, 1.0)
+                or not cfg.projector_blocking or cfg.camera_vignetting > 0 or cfg.camera_prnu > 0
+                or cfg.camera_dsnu_e > 0)
+
+
+def _camera_sigma(cfg, depth_m: np.ndarray, focal_px: float) -> np.ndarray:
+    focus = cfg.camera_focus_m or cfg.camera_distance_m
+    return coc_sigma_px(depth_m, focal_px=focal_px, aperture_m=cfg.camera_focal_mm * 1e-3 / cfg.camera_f_number,
+                        focus_m=focus, base_sigma_px=cfg.camera_blur_px)
+
+
+def _camera_levels(cfg, focal_px: float) -> np.ndarray:
+    """Camera blur levels over the working volume's depth range (one level without defocus)."""
+    if cfg.camera_f_number <= 0:
+        return np.array([float(cfg.camera_blur_px)])
+    reach = 1.3 * max(cfg.working_radius_m, 0.5 * cfg.working_height_m)
+    d = cfg.camera_distance_m
+    return levels_spanning(_camera_sigma(cfg, np.linspace(max(d - reach, 0.05), d + reach, 64), focal_px))

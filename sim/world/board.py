@@ -45,6 +45,10 @@ class BoardProp:
         Pose in ``frame`` ("turntable": rotates with the platform; "rig": fixed in the
         rig frame, i.e. the turntable frame at true angle 0).
     frame : str
+    bow_m : float
+        The printed face is not flat but bowed: ``z = -bow_m (1 - rho^2)``, ``rho`` the distance
+        from the box's centre over its half-diagonal (0 at the corners, ``-bow_m`` at the centre,
+        towards the print side). 0: flat.
     """
 
     texture: np.ndarray
@@ -53,13 +57,14 @@ class BoardProp:
     thickness_m: float
     frame_from_board: np.ndarray
     frame: str
+    bow_m: float = 0.0
 
     def __post_init__(self) -> None:
         tex = np.asarray(self.texture)
         if tex.ndim != 2 or tex.dtype != np.uint8 or min(tex.shape) < 2:
             raise ValueError(f"board texture must be an (h, w) uint8 image, got {tex.dtype} {tex.shape}")
-        if not (self.pixels_per_m > 0 and self.margin_m >= 0 and self.thickness_m > 0):
-            raise ValueError("need pixels_per_m > 0, margin_m >= 0 and thickness_m > 0")
+        if not (self.pixels_per_m > 0 and self.margin_m >= 0 and self.thickness_m > 0 and self.bow_m >= 0):
+            raise ValueError("need pixels_per_m > 0, margin_m >= 0, thickness_m > 0 and bow_m >= 0")
         if self.frame not in FRAMES:
             raise ValueError(f"board frame must be one of {FRAMES}, got {self.frame!r}")
         pose = np.asarray(self.frame_from_board, dtype=float)
@@ -71,7 +76,7 @@ class BoardProp:
 
     @property
     def box_min(self) -> np.ndarray:
-        return np.array([-self.margin_m, -self.margin_m, 0.0])
+        return np.array([-self.margin_m, -self.margin_m, -self.bow_m])
 
     @property
     def box_max(self) -> np.ndarray:
@@ -79,11 +84,49 @@ class BoardProp:
         return np.array([w / self.pixels_per_m - self.margin_m, h / self.pixels_per_m - self.margin_m,
                          self.thickness_m])
 
-    def rig_from_board(self, true_angle_deg: float) -> np.ndarray:
-        """The board's pose in the rig frame at the platform's true angle."""
+    def rig_from_board(self, rig_from_turntable: np.ndarray) -> np.ndarray:
+        """The board's pose in the rig frame, the platform being at pose ``rig_from_turntable``."""
         if self.frame == "turntable":
-            return frames.rotation_z(true_angle_deg) @ self.frame_from_board
+            return rig_from_turntable @ self.frame_from_board
         return self.frame_from_board
+
+    # The bowed printed face.
+    def _bow_shape(self) -> tuple[np.ndarray, float]:
+        lo, hi = self.box_min, self.box_max
+        centre = 0.5 * (lo[:2] + hi[:2])
+        return centre, float(np.sum((0.5 * (hi[:2] - lo[:2])) ** 2))
+
+    def face_height(self, xy: np.ndarray) -> np.ndarray:
+        """z of the printed face at board ``(x, y)`` (..., 2)."""
+        centre, r2 = self._bow_shape()
+        rho2 = np.sum((np.asarray(xy, float) - centre) ** 2, axis=-1) / r2
+        return -self.bow_m * (1.0 - rho2)
+
+    def face_normal(self, xy: np.ndarray) -> np.ndarray:
+        """Unit normal (..., 3) of the printed face at board ``(x, y)``, pointing out of the print (-z)."""
+        centre, r2 = self._bow_shape()
+        g = 2.0 * self.bow_m * (np.asarray(xy, float) - centre) / r2          # d(face height) / d(x, y)
+        n = np.concatenate([g, -np.ones(g.shape[:-1] + (1,))], axis=-1)
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    def face_hits(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Ray parameter (K,) where rays (board frame) meet the printed face (flat or bowed), inf if never.
+
+        The plane ``z = 0`` for a flat board; a bowed face by Newton's method from that plane's hit
+        (the face's slope is below ``4 bow / size``, so three steps converge to well under a micron).
+        """
+        o = np.broadcast_to(np.asarray(origins, float), np.shape(directions))
+        d = np.asarray(directions, float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -o[:, 2] / d[:, 2]
+            if self.bow_m > 0:
+                centre, r2 = self._bow_shape()
+                for _ in range(3):
+                    p = o + t[:, None] * d
+                    g = p[:, 2] - self.face_height(p[:, :2])
+                    slope = 2.0 * self.bow_m * (p[:, :2] - centre) / r2
+                    t = t - g / (d[:, 2] - np.einsum("ij,ij->i", slope, d[:, :2]))
+        return np.where(np.isfinite(t) & (t > 0), t, np.inf)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, *, tnear: float = 0.0
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -188,9 +231,23 @@ def camera_hits(board: BoardProp, board_from_camera: np.ndarray, rays_cam: np.nd
     normals = np.zeros((len(rays_cam), 3))
     d = frames.rotate(board_from_camera, rays_cam[near].astype(np.float64))
     t_near, axis = board.intersect(board_from_camera[:3, 3], d)
-    t[near] = t_near
     rows = np.arange(len(near))
     normals[near, axis] = -np.sign(d[rows, axis])
+    if board.bow_m > 0:   # rays entering the slab on the print side meet the bowed face inside it
+        o = board_from_camera[:3, 3]
+        front = np.flatnonzero(np.isfinite(t_near) & (d[:, 2] > 0)
+                               & (o[2] + t_near * d[:, 2] < 1e-9))
+        t_face = board.face_hits(o, d[front])
+        p = o + t_face[:, None] * d[front]
+        lo, hi = board.box_min, board.box_max
+        on_face = np.isfinite(t_face) & np.all((p[:, :2] >= lo[:2]) & (p[:, :2] <= hi[:2]), axis=1)
+        hit = front[on_face]
+        t_near[hit] = t_face[on_face]
+        n = board.face_normal(p[on_face, :2])
+        n[np.einsum("ij,ij->i", n, d[hit]) > 0] *= -1.0
+        normals[near[hit]] = n
+        axis[hit] = 2
+    t[near] = t_near
     return t, normals
 
 
@@ -198,7 +255,7 @@ def print_reflectance(board: BoardProp, board_from_camera: np.ndarray, rays_cam:
                       index: np.ndarray, width: int, *, samples: int = 4) -> np.ndarray:
     """Print reflectance averaged over the footprint of camera pixels that see the printed face.
 
-    Each pixel's footprint on the plane z = 0 is the parallelogram spanned by the
+    Each pixel's footprint on the printed face (the plane z = 0, or the bowed face) is the parallelogram spanned by the
     differences to its neighbours' ray hits (the mapping is locally affine);
     ``samples`` x ``samples`` points on it are looked up bilinearly and averaged.
 
@@ -213,6 +270,9 @@ def print_reflectance(board: BoardProp, board_from_camera: np.ndarray, rays_cam:
 
     def plane_points(i: np.ndarray) -> np.ndarray:
         d = frames.rotate(board_from_camera, rays_cam[i].astype(np.float64))
+        if board.bow_m > 0:
+            t = board.face_hits(o, d)
+            return o + np.where(np.isfinite(t), t, np.nan)[:, None] * d
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -o[2] / d[:, 2]
         return o + t[:, None] * d

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
 
-from calibration import frames
 from sim.rig_config import SimRigConfig
+from sim.world import mechanics
 from sim.world.board import BoardProp
 from sim.world.materials import Material, colour_patches, luminance
 
@@ -44,6 +45,19 @@ def platform_mesh(radius_m: float, thickness_m: float, *, segments: int = 256
     return v, tris.astype(np.int32)
 
 
+@dataclass(frozen=True, eq=False)
+class ProjectorState:
+    """One image on the projector's output from ``on_s`` (virtual seconds) until the next one appears.
+
+    ``image`` None is dark; ``version`` and ``digest`` identify it for caches and noise seeds.
+    """
+
+    on_s: float
+    image: np.ndarray | None
+    version: int
+    digest: bytes
+
+
 class World:
     """Scene and shared device state of one simulated rig.
 
@@ -61,6 +75,9 @@ class World:
         What the projector shows; None when it is dark (closed or blank).
     projector_version : int
         Incremented whenever ``projector_image`` changes (for the renderer's caches).
+    projector_timeline : list of ProjectorState
+        The last few images in the order they appear on the output (a projector that is not
+        blocking shows an image some time after it is given; see :meth:`set_projector_image`).
     lasers_on : list of bool
         Line-laser states.
     light_sources : list
@@ -98,6 +115,7 @@ class World:
         #: The line lasers' true planes (camera frame), set by the simulated laser; ground truth only.
         self.true_laser_planes: list = []
         self.projector_digest = b""
+        self.projector_timeline: list[ProjectorState] = [ProjectorState(-np.inf, None, 0, b"")]
         #: Callables returning bytes of any further state frames depend on (e.g. a board's pose).
         self.state_extras: list = []
         log.debug("world: object %d triangles, platform %d triangles",
@@ -120,7 +138,7 @@ class World:
         self.scene_version += 1
 
     def set_board(self, texture: np.ndarray, *, pixels_per_m: float, margin_m: float, pose: np.ndarray,
-                  frame: str = "turntable", thickness_m: float = 0.003) -> BoardProp:
+                  frame: str = "turntable", thickness_m: float = 0.003, bow_m: float = 0.0) -> BoardProp:
         """Put a printed calibration board in the scene (replacing any other).
 
         Parameters
@@ -137,12 +155,16 @@ class World:
             "turntable": on the platform, rotating with it; "rig": held fixed in the rig frame.
         thickness_m : float
             The board occupies ``0 <= z <= thickness_m`` in its frame.
+        bow_m : float
+            The printed face bulges by this much at its centre towards the print side (-z).
         """
         self.board = BoardProp(np.array(texture, dtype=np.uint8, copy=True), float(pixels_per_m),
-                               float(margin_m), float(thickness_m), np.array(pose, dtype=float), frame)
+                               float(margin_m), float(thickness_m), np.array(pose, dtype=float), frame,
+                               float(bow_m))
         self.scene_version += 1
+        numbers = [pixels_per_m, margin_m, thickness_m] + ([bow_m] if bow_m else [])
         self._board_digest = hashlib.blake2b(
-            self.board.texture.tobytes() + np.array([pixels_per_m, margin_m, thickness_m], float).tobytes()
+            self.board.texture.tobytes() + np.array(numbers, float).tobytes()
             + self.board.frame_from_board.tobytes() + frame.encode(), digest_size=8).digest()
         return self.board
 
@@ -151,22 +173,47 @@ class World:
         self.board = None
         self.scene_version += 1
 
-    def set_projector_image(self, image: np.ndarray | None) -> None:
+    def set_projector_image(self, image: np.ndarray | None, *, on_s: float | None = None) -> None:
+        """What the projector is given to show: at once (``on_s`` None), or from time ``on_s`` on.
+
+        ``projector_image`` is the image last given; ``projector_timeline`` says when each appears.
+        """
         self.projector_image = None if image is None else np.array(image, dtype=np.uint8, copy=True)
         self.projector_version += 1
         self.projector_digest = b"" if image is None else hashlib.blake2b(
             self.projector_image.tobytes(), digest_size=8).digest()
+        state = ProjectorState(-np.inf if on_s is None else float(on_s), self.projector_image,
+                               self.projector_version, self.projector_digest)
+        if on_s is None:
+            self.projector_timeline = [state]
+        else:
+            # A later command can overtake an earlier one only if its latency is shorter: keep order.
+            state = ProjectorState(max(state.on_s, self.projector_timeline[-1].on_s), state.image, state.version,
+                                   state.digest)
+            self.projector_timeline = [*self.projector_timeline[-3:], state]
 
-    def state_key(self) -> bytes:
+    def projector_states(self, start_s: float, end_s: float) -> list[tuple[ProjectorState, float]]:
+        """The images on the output during ``[start_s, end_s]`` with the time each ends (inf: still on)."""
+        timeline = self.projector_timeline
+        out = []
+        for i, state in enumerate(timeline):
+            until = timeline[i + 1].on_s if i + 1 < len(timeline) else np.inf
+            if until > start_s and state.on_s < end_s:
+                out.append((state, until))
+        return out or [(timeline[-1], np.inf)]
+
+    def state_key(self, projector_digest: bytes | None = None) -> bytes:
         """A digest of everything a camera frame depends on (angle, projector image, lasers, board).
 
         The simulated camera seeds its noise with it, so the same scene state
         gives the same frame in any process: a view captured again after an
         interrupted session is the frame an uninterrupted one would have had.
+        ``projector_digest`` stands for what is on the projector's output if that is not the
+        image last given (a projector that is not blocking).
         """
         h = hashlib.blake2b(digest_size=8)
         h.update(np.float64(self.true_angle_deg).tobytes())
-        h.update(self.projector_digest)
+        h.update(self.projector_digest if projector_digest is None else projector_digest)
         h.update(bytes(bool(on) for on in self.lasers_on))
         if self.board is not None:
             h.update(self._board_digest)
@@ -175,8 +222,12 @@ class World:
         return h.digest()
 
     def turntable_from_rig(self) -> np.ndarray:
-        """Rig frame to turntable frame at the current true angle."""
-        return frames.rotation_z(-self.true_angle_deg)
+        """Rig frame to turntable frame at the current true angle (with the axis's wobble and runout)."""
+        return mechanics.turntable_from_rig(self.config, self.true_angle_deg)
+
+    def rig_from_turntable(self) -> np.ndarray:
+        """The platform's pose in the rig frame at the current true angle (:mod:`sim.world.mechanics`)."""
+        return mechanics.rig_from_turntable(self.config, self.true_angle_deg)
 
 
 def object_material(config: SimRigConfig) -> Material:

@@ -8,7 +8,7 @@ import pytest
 from calibration.boards import parse_board
 from calibration.camera_model import CameraModel
 from calibration.errors import ScannerError
-from calibration.intrinsics import calibrate_camera
+from calibration.intrinsics import IntrinsicsOptions, calibrate_camera
 from tests.calibration.synth import board_poses, render_board
 from tests.paths import SHARED_DATA
 
@@ -58,9 +58,13 @@ def test_bad_views_are_left_out_with_reasons(checker_views):
         ("wavy.png", wavy)]
     r = calibrate_camera(views, CHECKER)
     assert r.rejected["blank.png"] == "board not found"
-    assert r.rejected["blurred.png"].startswith("blurred (sharpness")
     assert r.rejected["wavy.png"].startswith("outlier: view RMS")
+    # A blurred but consistent view stays in (its edges are wider, its residuals judged against that).
+    assert "blurred.png" in r.per_view_rms_px and r.sharpness_px["blurred.png"] > 2 * r.sharpness_px["v0.png"]
     assert r.camera.K[0, 0] == pytest.approx(600, rel=3e-3)
+    # Asked for, a sharpness limit still leaves blurred views out, saying so.
+    strict = calibrate_camera(views, CHECKER, options=IntrinsicsOptions(max_sharpness_px=3.0))
+    assert strict.rejected["blurred.png"].startswith("blurred (sharpness")
 
 
 def test_too_few_views_lists_why(checker_views):

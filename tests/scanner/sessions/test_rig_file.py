@@ -1,7 +1,6 @@
 """Rig files: TOML to typed sections, clear errors, every example parses; the sim examples run small."""
 
 import dataclasses
-import importlib.util
 from pathlib import Path
 
 import pytest
@@ -138,17 +137,6 @@ def test_sim_example_runs_small(tmp_path):
     assert session.validate() == [] and session.manifest.camera_size[0] == 96
 
 
-def _sim_horus_available() -> bool:
-    if importlib.util.find_spec("drivers.serial_boards.horus") is None or importlib.util.find_spec("sim.firmware") is None:
-        return False
-    import inspect
-
-    from sim.rig import open_simulated_rig
-    return "serial_name" in inspect.signature(open_simulated_rig).parameters
-
-
-@pytest.mark.skipif(not _sim_horus_available(),
-                    reason="needs drivers.serial_boards.horus, sim.firmware and open_simulated_rig(serial_name=...)")
 def test_sim_horus_example_runs_small(tmp_path):
     outcome = start_scan(_small("sim-horus.toml", tmp_path), tmp_path / "S", progress=False)
     session = outcome.session

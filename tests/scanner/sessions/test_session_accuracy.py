@@ -4,7 +4,6 @@ Accuracy is measured against the simulator's ground truth (``ground_truth/object
 which the reconstruction never reads.
 """
 
-import inspect
 from pathlib import Path
 
 import numpy as np
@@ -58,17 +57,6 @@ def test_the_sim_example_gives_the_demo_mesh(demo, tmp_path):
     assert acc["accuracy_median_m"] == pytest.approx(report["accuracy"]["accuracy_median_m"], rel=0.02)  # sampling
 
 
-def _sim_horus_ready() -> bool:
-    try:
-        import drivers.serial_boards.horus  # noqa: F401
-        import sim.firmware  # noqa: F401
-        from sim.rig import open_simulated_rig
-    except ImportError:
-        return False
-    return "serial_name" in inspect.signature(open_simulated_rig).parameters
-
-
-@pytest.mark.skipif(not _sim_horus_ready(), reason="needs open_simulated_rig(serial_name=...) and sim.firmware")
 def test_the_sim_horus_example_is_as_accurate_as_the_demo(demo, tmp_path):
     _, report = demo
     session = start_scan(small_example("sim-horus.toml", tmp_path), tmp_path / "S", progress=False).session

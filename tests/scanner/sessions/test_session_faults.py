@@ -4,7 +4,6 @@ The devices are the simulated ones, wrapped by test-only cameras and turntables 
 k-th call; the serial faults go through the real Horus driver and the emulated Horus firmware.
 """
 
-import inspect
 import re
 from pathlib import Path
 
@@ -243,13 +242,9 @@ def test_the_command_line_prints_one_line_with_the_resume_command(tmp_path, monk
 @pytest.fixture
 def sim_horus():
     """The Horus driver and firmware emulator, and a sim backend that binds its world to it by name."""
-    firmware = pytest.importorskip("sim.firmware")
-    pytest.importorskip("drivers.serial_boards.horus")
-    from sim.rig import open_simulated_rig
+    import sim.firmware
 
-    if "serial_name" not in inspect.signature(open_simulated_rig).parameters:
-        pytest.skip("open_simulated_rig has no serial_name option")
-    return firmware
+    return sim.firmware
 
 
 @pytest.mark.parametrize("fault, match", [

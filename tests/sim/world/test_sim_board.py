@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import open3d as o3d
-import pytest
 
 from calibration import frames
+from calibration.boards import parse_board
 from tests.sim.helpers import BLACK, WHITE, capture
 
 PPM = 4000.0      # texture pixels per metre (0.25 mm)
@@ -25,8 +25,7 @@ def _checker(rows=6, cols=8, square_px=40):
 
 
 def test_checkerboard_corners_are_where_the_true_calibration_projects_them(make_rig):
-    boards = pytest.importorskip("calibration.boards")
-    board = boards.parse_board("checkerboard:9x6:0.02")
+    board = parse_board("checkerboard:9x6:0.02")
     rig = make_rig(camera_width=640)
     world, gt = rig.ground_truth._world, rig.ground_truth
     cfg = world.config
