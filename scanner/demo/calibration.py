@@ -51,7 +51,7 @@ def _board_as_measured(rig: Rig, options: CalibrationSessionOptions) -> Calibrat
     return replace(options, board=measured)
 
 
-def _latency(folder: Path, rig: Rig) -> LatencyResult | None:
+def measure_projector_latency(folder: Path, rig: Rig) -> LatencyResult | None:
     """The projector's latency (measured once; the result is kept in the folder)."""
     if rig.projector is None:
         return None
@@ -72,7 +72,7 @@ def _latency(folder: Path, rig: Rig) -> LatencyResult | None:
 
 def _calibrate(folder: Path, rig: Rig, lasers: bool) -> RigCalibration:
     options = _board_as_measured(rig, CalibrationSessionOptions())
-    latency = _latency(folder, rig)
+    latency = measure_projector_latency(folder, rig)
     calibration = run_calibration_session(folder, rig, options=options)
     if latency is not None:
         latency.store_in(calibration)

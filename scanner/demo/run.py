@@ -41,7 +41,7 @@ from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from drivers.registry import open_rig
 from scanner import __version__
-from scanner.demo.calibration import calibrate_sim_rig
+from scanner.demo.calibration import calibrate_sim_rig, measure_projector_latency
 from scanner.demo.evaluation import evaluate_mesh, evaluate_observed, genus, observed_fraction
 from scanner.demo.report import (
     calibration_report,
@@ -192,7 +192,12 @@ def run_demo(options: DemoOptions) -> dict:
     with rig:
         true_calibration = rig.ground_truth.calibration()
         if options.true_calibration:
+            # The true geometry, but the projector's latency is measured as ever: it is not geometry,
+            # and a capture that does not wait for the pattern sees the previous one.
             calibration = true_calibration
+            latency = measure_projector_latency(out / "calibration", rig)
+            if latency is not None:
+                latency.store_in(calibration)
         else:
             t = time.perf_counter()
             calibration = calibrate_sim_rig(out / "calibration", rig, lasers="laser" in options.methods,

@@ -5,7 +5,9 @@ A projector shows a new image some time after :meth:`Projector.show` returns
 before that. The measurement alternates full white and full black frames and
 captures ``max_frames`` consecutive camera frames after each change; the
 latency of one change is the index of the first captured frame from which
-the image stays at its new level (within 10 % of the contrast). Frame 0 is
+the image stays at its new level (within 10 % of the contrast, in every one of eight bands of
+rows of the lit pixels: a rolling shutter shows a change in the lower rows a frame before the
+upper ones, and a scan needs every row settled). Frame 0 is
 the first frame captured after ``show()`` returned, so a latency of 0 means
 the very next frame is usable: the value is the number of frames capture must
 discard after each pattern (``settle_frames``).
@@ -97,6 +99,14 @@ def _settled_index(levels: np.ndarray, final: float, tolerance: float) -> int:
     return int(np.flatnonzero(off)[-1] + 1) if off.any() else 0
 
 
+def _row_bands(lit: np.ndarray, count: int = 8) -> list[np.ndarray]:
+    """Index arrays into ``image[lit]`` splitting the lit pixels into ``count`` bands of rows (equal counts)."""
+    rows = np.nonzero(lit)[0]                      # row of each lit pixel, in the order image[lit] gives
+    edges = np.quantile(rows, np.linspace(0, 1, count + 1))
+    band = np.clip(np.searchsorted(edges, rows, side="right") - 1, 0, count - 1)
+    return [np.flatnonzero(band == b) for b in range(count) if np.any(band == b)]
+
+
 def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, max_frames: int = 8,
                     min_contrast_fraction: float = 0.03) -> LatencyResult:
     """Measure the camera frames between ``projector.show()`` and seeing the new image.
@@ -135,6 +145,7 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
                            f"projector's light (white and black frames differ by only {p99:.1f} grey "
                            f"levels), check the projector is on and the exposure is not saturated")
     lit = change > 0.5 * p99
+    bands = _row_bands(lit)
 
     per_change: list[int] = []
     contrasts = []
@@ -143,9 +154,10 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
         for name, image in (("black", black), ("white", white)):     # the warm-up ended on white
             projector.show(image)
             grey, _, _ = _burst(camera, max_frames)
-            levels = np.array([g[lit].mean() for g in grey])
-            finals[name] = float(np.median(levels[-2:]))
-            finals[name + "_levels"] = levels
+            levels = np.array([[g[lit][band].mean() for band in bands] for g in grey])    # (frames, bands)
+            final = levels[-2:].mean(axis=0)
+            finals[name] = float(np.mean(final))
+            finals[name + "_levels"] = np.abs(levels - final).max(axis=1)      # the worst band of each frame
         contrast = finals["white"] - finals["black"]
         if contrast < 0.5 * p99:
             raise ScannerError(f"the projected white/black contrast dropped to {contrast:.1f} grey levels "
@@ -153,7 +165,7 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
                                f"and measure again")
         contrasts.append(contrast)
         for name in ("black", "white"):
-            k = _settled_index(finals[name + "_levels"], finals[name], _SETTLED_FRACTION * contrast)
+            k = _settled_index(finals[name + "_levels"], 0.0, _SETTLED_FRACTION * contrast)
             if k > max_frames - 3:
                 raise ScannerError(f"the image did not settle within {max_frames} frames after a change "
                                    f"to {name}; raise max_frames (the projector or camera is slower)")

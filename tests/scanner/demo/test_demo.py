@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, progress=False)
+    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, progress=False)   # realistic rig
     return out, options, run_demo(options)
 
 
@@ -24,19 +24,28 @@ def test_demo_writes_a_metric_watertight_mesh(demo_run):
     out, _, report = demo_run
     mesh = read_ply(out / "mesh.ply")
     assert len(mesh.triangles) > 1000 and mesh.normals is not None
-    assert report["mesh"]["watertight"]
+    assert report["mesh"]["watertight"] and report["rig_profile"] == "realistic"
     assert any("units: metres" in c for c in mesh.comments)
-    acc = report["accuracy"]
-    # A 320-pixel camera is coarse, but the surface must still be close to the truth.
-    assert acc["relative_to_diagonal"]["accuracy_median"] < 0.003
-    assert acc["completeness"] > 0.6 and acc["f_score"] > 0.6
+    # Pinned within 2x of what this configuration measures (the README's figures are at 1280 pixels):
+    # over the observed surface 0.187% of the diagonal and 79% complete, 6.1% of the mesh synthesised.
+    seen = report["observed"]
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00187
+    assert seen["completeness"] > 0.7 and seen["f_score"] > 0.6
+    assert 0.8 < seen["observed_share"] < 0.95           # the bottom and the undersides are never seen
+    synth = report["synthesised"]
+    assert 0.03 < synth["synthesised_share"] < 0.12 and synth["platform_closure_share"] > 0.5 * synth["synthesised_share"]
+    assert report["genus"]["truth"] == 0 and report["genus"]["mesh"] is not None
+    assert report["accuracy"]["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00166     # whole mesh: 0.166%
     for name in ("valid", "depth", "mesh"):
         assert (out / "scan_gray" / "previews" / f"{name}.png").stat().st_size > 0
     assert report["points"]["total"] > 0 and set(report["timings_s"]) >= {"calibration", "gray_capture",
                                                                           "gray_reconstruct"}
-    # The scan used the estimated calibration; the true one only reconstructs the same frames again.
+    # The scan used the estimated calibration; the true one only reconstructs the same frames again
+    # (measured ratio 1.03 here; the printed board was measured, the projector's latency too).
     assert report["calibration_source"] == "estimated"
     assert report["calibration"]["accuracy_median_ratio"] < 1.5
+    quality = report["calibration"]["quality"]
+    assert quality["projector_latency"]["frames"] == 1 and quality["board"] != "checkerboard:9x7:0.025"
     assert (out / "scan_gray" / "true_calibration" / "mesh.ply").exists()
     # The session is an ordinary one: 'scanner reconstruct' reprocesses it offline.
     assert json.loads((out / "scan_gray" / "session.json").read_text())["method"] == "gray"
@@ -74,7 +83,8 @@ def test_resume_with_other_settings_is_refused(demo_run):
 
 
 def test_incomplete_station_is_captured_again(tmp_path):
-    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False, true_calibration=True)
+    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False, true_calibration=True,
+                          rig_profile="ideal")
     run_demo(options)
     station = tmp_path / "scan_gray" / "frames" / "station_001"
     (station / "station.json").unlink()          # as if the process died before the station was complete
@@ -87,7 +97,7 @@ def test_incomplete_station_is_captured_again(tmp_path):
 
 def test_methods_compared_on_the_same_rig(tmp_path):
     report = run_demo(DemoOptions(out_dir=tmp_path, views=4, camera_width=200, progress=False,
-                                  methods=("gray", "phase"), true_calibration=True))
+                                  methods=("gray", "phase"), true_calibration=True, rig_profile="ideal"))
     rows = {row["method"]: row for row in report["comparison"]}
     assert set(rows) == {"gray", "phase"} and rows["gray"]["frames_per_view"] == 42
     for row in rows.values():

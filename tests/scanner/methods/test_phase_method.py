@@ -83,7 +83,8 @@ def test_range_scan_matches_the_true_surface(exposures_s):
 @pytest.mark.slow
 def test_phase_demo_end_to_end(tmp_path):
     report = run_demo(DemoOptions(out_dir=tmp_path, methods=("phase",), views=4, camera_width=160, seed=1,
-                                  method_options={"period_px": 16}, true_calibration=True, progress=False))
+                                  method_options={"period_px": 16}, true_calibration=True, progress=False,
+                                  rig_profile="ideal"))
     assert report["method"] == "phase" and report["methods"]["phase"]["method_options"]["period_px"] == 16
     assert all(n > 0 for n in report["points"]["per_scan"])
     assert (tmp_path / "mesh.ply").stat().st_size > 0

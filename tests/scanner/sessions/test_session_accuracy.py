@@ -25,7 +25,8 @@ VIEWS, WIDTH, SEED = 6, 96, 3
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     report = run_demo(DemoOptions(out_dir=out, views=VIEWS, camera_width=WIDTH, seed=SEED, progress=False,
-                                  true_calibration=True))   # the calibration a sim rig file uses too
+                                  true_calibration=True,    # the calibration a sim rig file uses too
+                                  rig_profile="ideal"))     # and the rig (the example names no profile)
     return out, report
 
 

@@ -80,7 +80,7 @@ def test_simulated_laser_scan_matches_the_truth(tmp_path):
 
     report = run_demo(DemoOptions(out_dir=tmp_path, methods=("laser",), views=36, camera_width=320,
                                   method_options={"sectors": 12}, register=False, true_calibration=True,
-                                  progress=False))
+                                  progress=False, rig_profile="ideal"))
     tmp_path = tmp_path / "scan_laser"
     truth = read_ply(tmp_path / "ground_truth" / "object_placed.ply")
     labels = json.loads((tmp_path / "scans" / "index.json").read_text())["scans"]
