@@ -5,7 +5,10 @@ Detection per view (threaded: OpenCV releases the GIL), OpenCV's ``calibrateCame
 worst first, by robust statistics of their reprojection residuals; a coverage figure (the
 fraction of a 4x4 grid of image cells holding at least one corner of a used view) and the
 residual field (the mean reprojection residual per image cell: the part a lens model leaves
-systematically, as against the detection noise).
+systematically, as against the detection noise). A checkerboard's (or a fully seen ChArUco
+board's) true shape can be estimated with the camera (``refine_board``, ``scanner calibrate camera
+--refine-board``): on the 27 real webcam views of the desktop turntable the board turns out 1 mm
+from flat, the RMS drops from 0.140 px to 0.096 px and the residual field's structure goes.
 
 Soft lenses. A blurred view is not a bad view: its corners are noisier, not wrong. So blur does
 not reject a view (``max_sharpness_px`` is off unless asked for); instead each checkerboard
@@ -61,6 +64,15 @@ class IntrinsicsOptions:
         ... and the median plus this many robust standard deviations (1.4826 MAD) of the views' RMS.
     outlier_min_px : float
         Views below this RMS are never outliers (a very good median must not reject good views).
+    refine_board : bool
+        Also estimate the board's true shape (OpenCV's object-releasing calibration,
+        ``calibrateCameraRO``, Strobl and Hirzinger 2011) when every view shows every corner and
+        there are ``min_refine_views``: a printed board is neither flat nor printed exactly. The
+        first row's end corners keep their given distance (the measured square sets the scale).
+        Off by default: with ten views of a flat synthetic board it moves the principal point by
+        about a pixel (the released points trade off against it), and the projector calibration
+        of a session needs a planar board.
+    min_refine_views : int
     min_views : int
         Fewest usable views (at least 3).
     min_coverage : float
@@ -74,6 +86,8 @@ class IntrinsicsOptions:
     outlier_factor: float = 3.0
     outlier_sigmas: float = 5.0
     outlier_min_px: float = 0.5
+    refine_board: bool = False
+    min_refine_views: int = 6
     min_views: int = 3
     min_coverage: float = 0.6
     threads: int = 2
@@ -107,6 +121,9 @@ class IntrinsicsResult:
         View name -> edge width (px, 10%..90% rise) of the checkerboard views where it is measurable.
     residual_field : ResidualField or None
         The mean residual per image cell of the final fit.
+    board_points : (N, 3) array or None
+        The board's corners as estimated (``refine_board``), by corner id, in the board frame;
+        None if the board was taken as designed. ``detections`` carry them as their object points.
     """
 
     camera: CameraModel
@@ -120,18 +137,31 @@ class IntrinsicsResult:
     board: Board | None = None
     sharpness_px: dict[str, float] = field(default_factory=dict)
     residual_field: ResidualField | None = None
+    board_points: np.ndarray | None = None
 
     @property
     def rms_px(self) -> float:
         return float(self.camera.rms_px)
 
+    def board_flatness_mm(self) -> float | None:
+        """Peak-to-peak distance (mm) of the estimated corners from their best plane (None: not estimated)."""
+        if self.board_points is None:
+            return None
+        p = self.board_points - self.board_points.mean(axis=0)
+        normal = np.linalg.svd(p, full_matrices=False)[2][-1]
+        d = p @ normal
+        return float((d.max() - d.min()) * 1000.0)
+
     def quality(self) -> dict:
         """JSON-ready quality figures (``quality["camera"]`` of a rig calibration)."""
+        flatness = self.board_flatness_mm()
         return {"rms_px": self.rms_px, "views_used": len(self.per_view_rms_px),
                 "per_view_rms_px": {k: round(v, 4) for k, v in self.per_view_rms_px.items()},
                 "std": self.std, "rejected": dict(self.rejected), "coverage": round(self.coverage, 3),
                 "hint": self.hint, "sharpness_px": {k: round(v, 3) for k, v in self.sharpness_px.items()},
-                "residual_field": None if self.residual_field is None else self.residual_field.to_dict()}
+                "residual_field": None if self.residual_field is None else self.residual_field.to_dict(),
+                "board_refined": self.board_points is not None,
+                "board_flatness_mm": None if flatness is None else round(flatness, 4)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,6 +304,32 @@ def _calibrate(dets: dict[str, BoardDetection], shape: tuple[int, int], n_dist: 
             np.asarray(per_view).ravel())
 
 
+def _refine_board(dets: dict[str, BoardDetection], board: Board, shape: tuple[int, int], n_dist: int,
+                  options: IntrinsicsOptions):
+    """The object-releasing calibration (board shape estimated too), or None where it does not apply."""
+    total = len(board.corner_points())
+    if not options.refine_board or len(dets) < max(options.min_refine_views, 3) or \
+            any(len(d) != total or not np.array_equal(d.ids, np.arange(total)) for d in dets.values()):
+        return None
+    fixed = (board.cols - 1) if isinstance(board, CheckerBoard) else (board.squares_x - 2)
+    obj = [d.object_points.astype(np.float32) for d in dets.values()]
+    img = [d.image_points.astype(np.float32).reshape(-1, 1, 2) for d in dets.values()]
+    h, w = shape
+    try:
+        out = cv2.calibrateCameraROExtended(obj, img, (w, h), int(fixed), None, None, flags=_flags(n_dist),
+                                            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+    except cv2.error as e:
+        log.warning("the board's shape could not be estimated (%s); taking it as designed", e)
+        return None
+    rms, k, dist, rvecs, tvecs, points, std_i = out[:7]
+    per_view = out[-1]
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if not np.isfinite(points).all() or not np.isfinite(rms):
+        return None
+    return (float(rms), k, dist.ravel()[:n_dist], rvecs, tvecs, np.asarray(std_i).ravel(),
+            np.asarray(per_view).ravel(), points)
+
+
 def _outlier(names: list[str], per_view: np.ndarray, sharpness: dict[str, float],
              options: IntrinsicsOptions) -> tuple[int, str] | None:
     """The worst view if its residuals make it an outlier (see the module docstring), with the reason."""
@@ -347,6 +403,11 @@ def calibrate_camera(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
         del usable[name]
     for name, reason in rejected.items():
         log.warning("calibration left out %s: %s", name, reason)
+    board_points = None
+    refined = _refine_board(usable, board, shape, options.dist_coefficients, options)
+    if refined is not None:
+        rms, k, dist, rvecs, tvecs, std_i, per_view, board_points = refined
+        usable = {n: replace(d, object_points=board_points[d.ids]) for n, d in usable.items()}
     names = list(usable)
     cov = coverage_fraction(list(usable.values()), shape)
     hint = None
@@ -365,4 +426,5 @@ def calibrate_camera(images: Sequence[tuple[str, np.ndarray]], board: Board, *,
         poses[n] = t
     field_ = residual_field(*_residuals(usable, camera, rvecs, tvecs), shape)
     return IntrinsicsResult(camera, {n: float(e) for n, e in zip(names, per_view)}, std, rejected, cov, hint,
-                            dict(usable), poses, board, {n: sharpness[n] for n in names if n in sharpness}, field_)
+                            dict(usable), poses, board, {n: sharpness[n] for n in names if n in sharpness}, field_,
+                            board_points)

@@ -125,19 +125,18 @@ class SimRigConfig:
     projector_p3: float = 0.0
     projector_prism: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     # Thin-lens defocus (sim.optics.defocus): f-number (0: a pinhole, no defocus), focal length and
-    # focus distance (None: the target). Asymmetric point spread (a comatic tail, native pixels).
+    # focus distance (None: the target). Asymmetric point spread: a comatic tail growing across the
+    # field to ``*_psf_asymmetry`` of the light, ``*_psf_tail_px`` (native pixels) out, in the corners.
     camera_f_number: float = 0.0
     camera_focal_mm: float = 8.0
     camera_focus_m: float | None = None
     camera_psf_asymmetry: float = 0.0
     camera_psf_tail_px: float = 1.5
-    camera_psf_angle_deg: float = 30.0
     projector_f_number: float = 0.0
     projector_focal_mm: float = 15.0
     projector_focus_m: float | None = None
     projector_psf_asymmetry: float = 0.0
     projector_psf_tail_px: float = 1.5
-    projector_psf_angle_deg: float = -60.0
     # Projector: principal point height as a fraction of the image height (0.5: centred; near 1:
     # at the bottom edge, an upward throw), response curve ("power": (v/255)**projector_gamma, or
     # "srgb"), light leak (black level, a fraction of white), in-lens flare (a fraction of the

@@ -66,6 +66,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "blurred view is kept (its corners get a wider window and its residuals are judged "
                         "against its blur)")
     p.add_argument("--no-blur-check", action="store_true", help=argparse.SUPPRESS)   # the default now
+    p.add_argument("--refine-board", action="store_true",
+                   help="also estimate the printed board's true shape (not flat, not exactly printed; OpenCV's "
+                        "object-releasing calibration); needs views that show every corner")
     return p
 
 
@@ -79,6 +82,8 @@ def print_camera(label: str, result) -> None:
     for name, reason in result.rejected.items():
         print(f"  left out {name}: {reason}")
     print(f"  corners cover {result.coverage * 100:.0f}% of the image")
+    if getattr(result, "board_points", None) is not None:
+        print(f"  the board as estimated is {result.board_flatness_mm():.2f} mm from flat")
     field = getattr(result, "residual_field", None)
     if field is not None:
         print(f"  residual field ({field.grid[0]}x{field.grid[1]} cells): systematic {field.systematic_rms_px:.3f} px "
@@ -96,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
     base = None if args.calibration is None else RigCalibration.load(args.calibration)
     images = load_images(args.images)
     options = IntrinsicsOptions(dist_coefficients=args.dist_coefficients,
-                                max_sharpness_px=None if args.no_blur_check else args.max_sharpness)
+                                max_sharpness_px=None if args.no_blur_check else args.max_sharpness,
+                                refine_board=args.refine_board)
     result = calibrate_camera(images, board, options=options)
     if base is None:
         rig = RigCalibration(camera=result.camera, source="estimated")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -168,9 +169,14 @@ def fit_response_from_folder(folder: Path) -> tuple[ProjectorResponse, float]:
 
 
 def fit_turntable_from_folders(turntable: Path, platform: Path | None, board: Board, camera: CameraModel, *,
-                               board_thickness_m: float = 0.0) -> TurntableAxisResult:
+                               board_thickness_m: float = 0.0,
+                               board_points: np.ndarray | None = None) -> TurntableAxisResult:
     """The turntable axis from the board standing on the platform at several angles (``turntable``)
-    and the platform plane from the board lying flat (``platform``, optional)."""
+    and the platform plane from the board lying flat (``platform``, optional).
+
+    ``board_points`` (by corner id) is the board's shape as the camera calibration estimated it
+    (:attr:`calibration.intrinsics.IntrinsicsResult.board_points`); None: the board as designed.
+    """
     records = view_records(turntable)
     _require(records, turntable, "capture the board on the platform at several angles")
     views, missing = [], []
@@ -181,7 +187,10 @@ def fit_turntable_from_folders(turntable: Path, platform: Path | None, board: Bo
         if image.shape[:2] != camera.shape:
             raise ScannerError(f"{folder}: frames are {image.shape[1]}x{image.shape[0]} but the camera calibration "
                                f"is {camera.width}x{camera.height}; use the calibration of this camera mode")
-        return board.detect(image)
+        det = board.detect(image)
+        if det is not None and board_points is not None:
+            det = replace(det, object_points=board_points[det.ids])
+        return det
 
     for rec in records:
         det = detect(turntable, rec)

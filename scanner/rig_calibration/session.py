@@ -285,14 +285,14 @@ def calibrate_folder(folder: Path, *, options: CalibrationSessionOptions,
     log.info("camera: rms %.3f px over %d views", cam.rms_px, len(cam.per_view_rms_px))
     if projector_size is None:
         axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, cam.camera,
-                                          board_thickness_m=options.board_thickness_m)
+                                          board_thickness_m=options.board_thickness_m, board_points=cam.board_points)
         return RigCalibration(camera=cam.camera, camera_from_base=axis.camera_from_base, source="estimated",
                               quality={"camera": cam.quality(), "turntable": axis.quality(), "board": options.board})
     proj = calibrate_projector_from_poses(folder / "poses", board, cam, projector_size, options=options.projector)
     log.info("projector: rms %.3f px, stereo rms %.3f px", proj.projector_rms_px, proj.stereo_rms_px)
     response, camera_gamma = fit_response_from_folder(folder / "response")
     axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, proj.camera,
-                                      board_thickness_m=options.board_thickness_m)
+                                      board_thickness_m=options.board_thickness_m, board_points=cam.board_points)
     log.info("turntable: residual %.3f mm rms", axis.residual_rms_mm)
     camera_quality = cam.quality()
     camera_quality["refined_with_projector"] = bool(options.projector.refine_intrinsics)

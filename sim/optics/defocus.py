@@ -19,10 +19,10 @@ that give the mixture exactly the pixel's variance (the mix of two Gaussians of 
 Levels are at most ``max_step_px`` apart, so the mixture stays close to one Gaussian; the
 levels and weights depend only on the view's geometry and are computed once per view.
 
-Asymmetric point spread (:func:`coma`): a fraction ``asymmetry`` of each point's light
-falls in a tail displaced ``tail_px`` along ``angle_deg`` (a comatic flare), which moves the
-centroid of every edge and corner by ``asymmetry * tail_px`` in that direction and skews edge
-profiles, so sub-pixel edge estimators that assume a symmetric blur are biased.
+Asymmetric point spread (:class:`Coma`): a comatic tail that grows from nothing on the optical
+axis to ``asymmetry`` of the light, ``tail_px`` away, in the corners, pointing away from the
+centre; it moves edges and corners radially and skews their profiles, so sub-pixel estimators
+that assume a symmetric blur are biased, differently for corners and for stripe edges.
 """
 
 from __future__ import annotations
@@ -122,18 +122,35 @@ class BlurLevels:
         return self.blend([blur(image, s) for s in self.sigmas_px])
 
 
-def coma(image: np.ndarray, asymmetry: float, tail_px: float, angle_deg: float) -> np.ndarray:
-    """Convolve with an asymmetric point spread: ``1 - asymmetry`` at the point, the rest in a tail.
+class Coma:
+    """An asymmetric point spread that grows across the field, as a lens's coma does.
 
-    The tail is a Gaussian of sigma ``tail_px / 2`` centred ``tail_px`` from the point along
-    ``angle_deg`` (image x to the right, y down): a blurred copy shifted by bilinear warping, so
-    the cost is one separable blur and one warp. Identity when ``asymmetry`` or ``tail_px`` is 0.
+    At a pixel a distance ``r`` from the optical centre (``rho = r / r_corner``), a fraction
+    ``asymmetry * rho`` of the light falls in a tail displaced ``tail_px * rho`` away from the
+    centre (a Gaussian of sigma ``tail_px / 2``): none on axis, all of ``asymmetry`` in the
+    corners. It moves the centroid of edges and corners radially by ``asymmetry * tail_px * rho^2``
+    -- a distortion no odd-power radial model holds -- and skews their profiles, so detectors
+    that read the centroid (corner refinement) and the median (a stripe edge against its inverse)
+    disagree. Rendered as one separable blur and one remap with maps made once per image size.
     """
-    if asymmetry <= 0 or tail_px <= 0:
-        return image
-    a = np.deg2rad(angle_deg)
-    shift = np.float32([[1, 0, tail_px * np.cos(a)], [0, 1, tail_px * np.sin(a)]])
-    h, w = image.shape[:2]
-    tail = cv2.warpAffine(cv2.GaussianBlur(image, (0, 0), tail_px / 2.0), shift, (w, h), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_REPLICATE)
-    return cv2.addWeighted(image, 1.0 - asymmetry, tail, asymmetry, 0.0)
+
+    def __init__(self, shape: tuple[int, int], centre_xy: tuple[float, float], asymmetry: float, tail_px: float):
+        h, w = shape
+        self.asymmetry, self.tail_px = float(asymmetry), float(tail_px)
+        ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+        dx, dy = xs - np.float32(centre_xy[0]), ys - np.float32(centre_xy[1])
+        corner = max(np.hypot(x - centre_xy[0], y - centre_xy[1]) for x in (0, w - 1) for y in (0, h - 1))
+        rho = np.hypot(dx, dy) / np.float32(corner)
+        # The tail of light arriving at pixel p comes from points nearer the centre: sample the
+        # blurred image at p - tail * rho * (unit vector away from the centre).
+        scale = np.float32(self.tail_px / corner)
+        self.map_x, self.map_y = xs - dx * scale, ys - dy * scale
+        self.weight = (np.float32(self.asymmetry) * rho).astype(np.float32)
+
+    def apply(self, image: np.ndarray) -> np.ndarray:
+        if self.asymmetry <= 0 or self.tail_px <= 0:
+            return image
+        tail = cv2.remap(cv2.GaussianBlur(image, (0, 0), self.tail_px / 2.0), self.map_x, self.map_y,
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        w = self.weight if image.ndim == 2 else self.weight[..., None]
+        return (image + w * (tail - image)).astype(np.float32, copy=False)

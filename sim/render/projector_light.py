@@ -10,7 +10,7 @@ linear light (1 at full white) in four steps, each a field of the rig design:
 2. flare: a fraction ``projector_flare`` of the image's mean light scattered evenly over the
    image by the optics (so a mostly-white pattern lifts its black stripes: finite ANSI
    contrast), normalised so full white stays 1;
-3. the asymmetric point spread (:func:`sim.optics.defocus.coma`) and the in-focus blur
+3. the asymmetric point spread (:class:`sim.optics.defocus.Coma`, about the principal point) and the in-focus blur
    ``projector_blur_px``;
 4. defocus: the image is blurred at a few levels spanning the thin-lens blur over the working
    volume's depth range (:func:`levels`); the renderer samples every level at each camera
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.optics.defocus import blur, coc_sigma_px, coma, levels_spanning
+from sim.optics.defocus import Coma, blur, coc_sigma_px, levels_spanning
 from sim.rig_config import SimRigConfig
 
 
@@ -60,8 +60,14 @@ def levels(config: SimRigConfig, focal_px: float) -> np.ndarray:
     return levels_spanning(sigmas, step_px=0.45)
 
 
-def light_levels(config: SimRigConfig, image: np.ndarray, sigmas_px: np.ndarray) -> list[np.ndarray]:
+def projector_coma(config: SimRigConfig, projector) -> Coma:
+    """The projector lens's coma about its principal point (near the bottom edge on an upward throw)."""
+    k = projector.K
+    return Coma(projector.shape, (float(k[0, 2]), float(k[1, 2])), config.projector_psf_asymmetry,
+                config.projector_psf_tail_px)
+
+
+def light_levels(config: SimRigConfig, image: np.ndarray, sigmas_px: np.ndarray, coma: Coma) -> list[np.ndarray]:
     """Steps 1-4 for one image: its light blurred at each level of ``sigmas_px``."""
-    light = coma(linear_light(config, image), config.projector_psf_asymmetry, config.projector_psf_tail_px,
-                 config.projector_psf_angle_deg)
+    light = coma.apply(linear_light(config, image))
     return [blur(light, float(s)) for s in sigmas_px]

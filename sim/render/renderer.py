@@ -60,7 +60,7 @@ import numpy as np
 import open3d as o3d
 
 from calibration import frames
-from sim.optics.defocus import BlurLevels, blur, coc_sigma_px, coma, levels_spanning
+from sim.optics.defocus import BlurLevels, Coma, blur, coc_sigma_px, levels_spanning
 from sim.render import light_transport, projector_light, sensor
 from sim.world import board as board_prop
 from sim.world import mechanics
@@ -183,6 +183,10 @@ class Renderer:
         if self._realism:
             self._projector_levels = projector_light.levels(cfg, float(self.projector.K[0, 0]))
             self._camera_levels = _camera_levels(cfg, float(self.camera.K[0, 0]))
+            k = self.camera.K
+            self._camera_coma = Coma(self.camera.shape, (float(k[0, 2]), float(k[1, 2])), cfg.camera_psf_asymmetry,
+                                     cfg.camera_psf_tail_px * cfg.camera_scale)
+            self._projector_coma = projector_light.projector_coma(cfg, self.projector)
             self._light_cache: list[tuple[int, list[np.ndarray] | None]] = []
             self._radiance_cache: list[tuple[ViewGeometry, tuple, np.ndarray]] = []
             self._patterns: tuple | None = None
@@ -455,8 +459,7 @@ class Renderer:
         radiance = self._other_light(g, radiance)
         levels = self._blur_levels(g)["camera"]
         radiance = levels.apply(radiance) if levels is not None else blur(radiance, cfg.camera_blur_px)
-        radiance = coma(radiance, cfg.camera_psf_asymmetry, cfg.camera_psf_tail_px * cfg.camera_scale,
-                        cfg.camera_psf_angle_deg)
+        radiance = self._camera_coma.apply(radiance)
         radiance = np.asarray(radiance, np.float32)
         radiance.setflags(write=False)
         self._radiance_cache = [*self._radiance_cache[-2:], (g, key, radiance)]
@@ -471,7 +474,8 @@ class Renderer:
             if version == state.version:
                 layers = value
         if layers is None:
-            layers = projector_light.light_levels(self.world.config, state.image, self._projector_levels)
+            layers = projector_light.light_levels(self.world.config, state.image, self._projector_levels,
+                                                  self._projector_coma)
             self._light_cache = [*self._light_cache[-3:], (state.version, layers)]
         sampled = [cv2.remap(layer, g.map_x, g.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                    for layer in layers]

@@ -116,3 +116,25 @@ def test_a_board_seen_through_the_simulated_lens_calibrates_as_real_photographs_
     images = [(f.name, cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)) for f in sorted(REAL_CHECKER.glob("*.jpg"))]
     real = _statistics(calibrate_camera(images, parse_board("checkerboard:8x6:0.04")))
     assert not real["dropped"] and real["rms"] / 4 < got["rms"] < real["rms"] and got["spread"] <= 2 * real["spread"]
+
+
+def test_the_board_shape_can_be_estimated_and_a_real_print_is_not_flat():
+    from calibration.intrinsics import IntrinsicsOptions
+    from tests.calibration.synth import board_poses, render_board
+    from tests.calibration.test_intrinsics import CAM, CHECKER
+
+    views = [(f"v{i}.png", render_board(CAM, CHECKER, p, seed=i)) for i, p in
+             enumerate(board_poses(CHECKER, CAM, 8, seed=4))]
+    flat = calibrate_camera(views, CHECKER, options=IntrinsicsOptions(refine_board=True))
+    assert flat.board_points is not None and flat.board_flatness_mm() < 0.3      # measured 0.15 mm: noise
+    assert flat.quality()["board_refined"] and flat.detections["v0.png"].object_points is not None
+    if not REAL_CHECKER.is_dir():
+        return
+    images = [(f.name, cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)) for f in sorted(REAL_CHECKER.glob("*.jpg"))]
+    board = parse_board("checkerboard:8x6:0.04")
+    plain = calibrate_camera(images, board)
+    shaped = calibrate_camera(images, board, options=IntrinsicsOptions(refine_board=True))
+    # Measured: the real print is 1.0 mm from flat; RMS 0.140 -> 0.096 px; the field's structure goes.
+    assert shaped.board_flatness_mm() == pytest.approx(1.0, rel=0.5)
+    assert shaped.rms_px < 0.8 * plain.rms_px
+    assert shaped.residual_field.systematic_rms_px < 0.6 * plain.residual_field.systematic_rms_px

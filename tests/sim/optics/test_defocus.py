@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.optics.defocus import BlurLevels, coc_sigma_px, coma
+from sim.optics.defocus import BlurLevels, Coma, coc_sigma_px
 
 
 def test_circle_of_confusion_is_zero_at_focus_and_grows_with_the_inverse_distance():
@@ -43,12 +43,17 @@ def test_levels_follow_a_sigma_map():
     assert out[:, 8].max() > out[:, 40].max() * 1.5, "the sharp half keeps its lines"
 
 
-def test_coma_moves_the_centroid_by_asymmetry_times_tail():
-    point = np.zeros((31, 31), np.float32)
-    point[15, 15] = 1.0
-    out = coma(point, 0.2, 2.0, 0.0)
-    ys, xs = np.mgrid[0:31, 0:31]
-    assert out.sum() == pytest.approx(1.0, rel=1e-4)
-    assert (out * xs).sum() / out.sum() - 15 == pytest.approx(0.2 * 2.0, abs=0.02)
-    assert (out * ys).sum() / out.sum() - 15 == pytest.approx(0.0, abs=0.02)
-    assert coma(point, 0.0, 2.0, 0.0) is point
+def test_coma_grows_across_the_field_and_points_away_from_the_centre():
+    shape, centre = (101, 101), (50.0, 50.0)
+    coma = Coma(shape, centre, 0.2, 2.0)
+    ys, xs = np.mgrid[0:101, 0:101]
+    for x0, y0 in ((50, 50), (90, 50), (50, 10), (85, 85)):
+        point = np.zeros(shape, np.float32)
+        point[y0, x0] = 1.0
+        out = coma.apply(point)
+        rho = np.hypot(x0 - 50, y0 - 50) / np.hypot(50, 50)
+        assert out.sum() == pytest.approx(1.0, rel=0.02)
+        shift = np.array([(out * xs).sum() / out.sum() - x0, (out * ys).sum() / out.sum() - y0])
+        expected = 0.2 * 2.0 * rho**2 * np.array([x0 - 50, y0 - 50]) / max(np.hypot(x0 - 50, y0 - 50), 1e-9)
+        np.testing.assert_allclose(shift, expected, rtol=0.2, atol=0.01)   # to first order in the tail
+    assert Coma(shape, centre, 0.0, 2.0).apply(point) is point
