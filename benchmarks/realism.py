@@ -18,6 +18,10 @@ other exception is a crash and is recorded as such. Prints one JSON object last:
     with the true calibration and the ratio estimated/true, the whole-mesh median and
     completeness, the synthesised share of the mesh, watertightness, the genus beside the
     truth's, capture and reconstruction seconds.
+``render_cost[profile]``
+    measured side by side in this process at ``--render-width``: the projector latency the rig
+    measures (``settle_frames``), median ms per captured frame and per pattern (the pattern's
+    discarded frames included), and the per-pattern cost relative to the ideal rig's.
 
     python benchmarks/realism.py [--camera-width 640] [--views 16] [--laser-views 180]
                                  [--profiles ideal,realistic,harsh] [--methods gray,phase,colour,laser]
@@ -91,6 +95,39 @@ def _calibration_row(report: dict) -> dict:
     }
 
 
+def render_cost(camera_width: int, profiles: list[str], patterns: int = 12) -> dict:
+    """Median milliseconds per captured frame and per pattern (with the frames a late projector needs
+    discarded: the measured latency), each profile in turn in this one process, on the same patterns."""
+    import numpy as np
+
+    from scanner.decoding.graycode import gray_code_sequence
+    from scanner.rig_calibration.projector_latency import measure_latency
+    from sim.rig import open_simulated_rig
+
+    seq = gray_code_sequence(1024, 768)
+    out = {}
+    for profile in profiles:
+        with open_simulated_rig(camera_width=camera_width, profile=profile) as rig:
+            settle = measure_latency(rig.camera, rig.projector).frames
+            rig.projector.show(seq.image(0))
+            rig.camera.capture()                       # geometry pass and caches, not timed
+            frame_ms, pattern_ms = [], []
+            for i in range(1, patterns + 1):
+                t0 = time.perf_counter()
+                rig.projector.show(seq.image(i))
+                for _ in range(settle + 1):
+                    t1 = time.perf_counter()
+                    rig.camera.capture()
+                    frame_ms.append(1e3 * (time.perf_counter() - t1))
+                pattern_ms.append(1e3 * (time.perf_counter() - t0))
+        out[profile] = {"settle_frames": settle, "frame_ms": float(np.median(frame_ms)),
+                        "pattern_ms": float(np.median(pattern_ms))}
+    base = out.get("ideal", {}).get("pattern_ms")
+    for row in out.values():
+        row["pattern_cost_vs_ideal"] = None if not base else row["pattern_ms"] / base
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--camera-width", type=int, default=640)
@@ -99,6 +136,7 @@ def main() -> int:
     ap.add_argument("--profiles", default=",".join(PROFILES))
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--keep", type=Path, default=None, help="keep the output in this folder")
+    ap.add_argument("--render-width", type=int, default=1280, help="camera width of the render-cost measurement")
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
     from calibration.errors import ScannerError
@@ -109,6 +147,9 @@ def main() -> int:
     methods = [m for m in args.methods.split(",") if m]
     out: dict = {"camera_width": args.camera_width, "views": args.views, "laser_views": args.laser_views,
                  "object": "built-in vase", "profiles": {}}
+    log(f"render cost per pattern at {args.render_width} px")
+    out["render_cost"] = render_cost(args.render_width, profiles)
+    out["render_cost"]["camera_width"] = args.render_width
     with tempfile.TemporaryDirectory() as tmp:
         top = args.keep or Path(tmp)
         for profile in profiles:

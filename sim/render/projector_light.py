@@ -30,11 +30,11 @@ from sim.rig_config import SimRigConfig
 
 def linear_light(config: SimRigConfig, image: np.ndarray) -> np.ndarray:
     """Steps 1 and 2: relative light (float32, the image's shape) of a uint8 grey or RGB image."""
-    v = image.astype(np.float32) * np.float32(1.0 / 255.0)
+    values = np.arange(256, dtype=np.float32) * np.float32(1.0 / 255.0)     # the response as a table
     if image.ndim == 3:
-        light = np.stack([config.projector_light(v[..., c], channel=c) for c in range(3)], axis=-1)
+        light = np.stack([config.projector_light(values, channel=c)[image[..., c]] for c in range(3)], axis=-1)
     else:
-        light = config.projector_light(v)
+        light = config.projector_light(values)[image]
     if config.projector_flare > 0:
         mean = light.reshape(-1, light.shape[-1]).mean(axis=0) if light.ndim == 3 else light.mean()
         light = (light + np.float32(config.projector_flare) * mean.astype(np.float32)) \

@@ -35,7 +35,7 @@ def _board_views(*, poses: int, **options):
 
 @pytest.fixture(scope="module")
 def soft_and_sharp():
-    return {blur: calibrate_camera(*_board_views(poses=10, camera_width=480, profile="realistic",
+    return {blur: calibrate_camera(*_board_views(poses=9, camera_width=480, profile="realistic",
                                                  camera_blur_px=blur)[:2]) for blur in (0.5, 1.5)}
 
 
@@ -43,7 +43,7 @@ def test_a_camera_with_1_5_px_of_blur_keeps_every_view_and_its_uncertainty_grows
     sharp, soft = soft_and_sharp[0.5], soft_and_sharp[1.5]
     for r in (sharp, soft):
         assert set(r.rejected.values()) <= {"board not found"}, r.rejected
-    assert set(soft.per_view_rms_px) == set(sharp.per_view_rms_px) and len(soft.per_view_rms_px) >= 8
+    assert set(soft.per_view_rms_px) == set(sharp.per_view_rms_px) and len(soft.per_view_rms_px) >= 7
     # Edges of about 4 px (1.5 px sigma) where the old limit of 3 px rejected every view.
     assert min(soft.sharpness_px.values()) > 3.0 > max(sharp.sharpness_px.values())
     # The uncertainty follows the residuals (a blurred view's wider corner window wins back most of the

@@ -108,3 +108,17 @@ def test_methods_compared_on_the_same_rig(tmp_path):
 def test_unknown_method_is_refused(tmp_path):
     with pytest.raises(ScannerError, match="unknown method"):
         run_demo(DemoOptions(out_dir=tmp_path, methods=("moire",), progress=False))
+
+
+def test_the_projector_methods_on_the_harsh_rig_give_a_mesh_or_say_what_defeated_them(tmp_path):
+    # (All four methods at full size, estimated calibration included: benchmarks/realism.py.)
+    methods = ("gray", "phase", "colour")
+    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=96, progress=False, methods=methods,
+                          true_calibration=True, rig_profile="harsh")
+    try:
+        report = run_demo(options)
+    except ScannerError as e:            # a clear stop is an answer; any other exception fails the test
+        assert str(e) and "\n" not in str(e)
+        return
+    assert report["rig_profile"] == "harsh"
+    assert all(report["methods"][m]["mesh"]["triangles"] > 0 for m in methods)
