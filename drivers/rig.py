@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, Self
 
 import numpy as np
 
@@ -29,6 +29,9 @@ class GroundTruth(Protocol):
 
     def turntable_angle_deg(self) -> float:
         """The platform's true current angle."""
+
+    def surface_albedo(self, points: np.ndarray) -> np.ndarray:
+        """The object's true linear RGB albedo (N, 3) at points (N, 3) of its surface (turntable frame)."""
 
 
 @dataclass(eq=False)
@@ -58,7 +61,7 @@ class Rig:
         return [d for d in (self.camera, *self.cameras.values(), self.projector, self.turntable, self.laser)
                 if d is not None]
 
-    def __enter__(self) -> Rig:
+    def __enter__(self) -> Self:
         self._stack = contextlib.ExitStack()
         try:
             for d in self.devices():

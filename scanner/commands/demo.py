@@ -7,9 +7,10 @@ from pathlib import Path
 
 from calibration.errors import ScannerError
 from scanner.commands.args import int_at_least, name_values, positive_float
+from scanner.commands.view import add_view_options, live_view
 
 NAME = "demo"
-METHODS = ("gray", "phase", "colour", "laser")
+METHODS = ("gray", "phase", "colour", "laser", "active-stereo", "sl-stereo")
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -32,7 +33,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="object mesh (PLY, OBJ or STL, in metres); default: a built-in object")
     demo.add_argument("--up", choices=("z", "y"), default="z", help="the mesh's up axis (default z)")
     demo.add_argument("--method", type=_methods, default=("gray",), metavar="M[,M...]|all",
-                      help="scan method(s): gray (default), phase, colour, laser, a comma-separated list or "
+                      help="scan method(s): gray (default), phase, colour, laser, active-stereo, sl-stereo, a list or "
                            "all; several give a comparison table")
     demo.add_argument("--views", type=int_at_least(3), default=None,
                       help="turntable stops (default 16; 180 for the laser)")
@@ -52,9 +53,24 @@ def add_parser(sub) -> argparse.ArgumentParser:
                       help="change an option of the scan method, e.g. unwrapping=temporal (repeatable)")
     demo.add_argument("--no-registration", action="store_true",
                       help="trust the turntable's reported angles (skip ICP refinement)")
+    demo.add_argument("--quick", action="store_true",
+                      help="a first look in under a minute: a 320-pixel camera, 8 stops (48 for the laser), a "
+                           "shorter calibration session, no second reconstruction with the true calibration; "
+                           "--camera-width and --views still apply")
+    demo.add_argument("--keep-frames", choices=("decoded", "all", "none"), default="decoded",
+                      help="what stays on disk of the frames once used: decoded (default: the range scans, the "
+                           "frames that colour them and each calibration view's white frame; enough to resume "
+                           "and to reprocess from the range scans), all (to decode again with other options), "
+                           "none")
+    demo.add_argument("--passes", type=int_at_least(1), default=1,
+                      help="turntable passes (default 1); from the second on the simulated operator lays the "
+                           "object down, and the passes are registered to each other and fused, underside "
+                           "included, without closing the bottom on the platform")
     demo.add_argument("--true-calibration", action="store_true",
                       help="skip the simulated calibration session and scan with the true calibration "
                            "(to compare or debug)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_view_options(demo)
     return demo
 
 
@@ -64,6 +80,7 @@ def _f(value, fmt: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from scanner.demo.run import DemoOptions, run_demo
+    from scanner.progress.terminal import shown
 
     if args.views is not None and args.views > 3600:
         raise ScannerError(f"--views must be at most 3600, got {args.views}")
@@ -73,13 +90,21 @@ def run(args: argparse.Namespace) -> int:
         raise ScannerError(f"object file {args.object} does not exist; give the path of a PLY, OBJ or STL mesh")
     if len(args.method) > 1 and args.method_option:
         raise ScannerError("--method-option applies to one method; give a single --method with it")
-    report = run_demo(DemoOptions(out_dir=args.out, object_path=args.object, up=args.up, methods=args.method,
-                                  views=args.views, seed=args.seed, camera_width=args.camera_width,
-                                  voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
-                                  rig_options=name_values(args.rig_option, option="--rig-option"),
-                                  method_options=name_values(args.method_option, option="--method-option"),
-                                  register=False if args.no_registration else None, true_calibration=args.true_calibration,
-                                  rig_profile=args.rig_profile))
+    options = DemoOptions(out_dir=args.out, object_path=args.object, up=args.up, methods=args.method,
+                          views=args.views, seed=args.seed, camera_width=args.camera_width,
+                          voxel_m=None if args.voxel_mm is None else args.voxel_mm / 1000.0,
+                          rig_options=name_values(args.rig_option, option="--rig-option"),
+                          method_options=name_values(args.method_option, option="--method-option"),
+                          register=False if args.no_registration else None, true_calibration=args.true_calibration,
+                          quick=args.quick, keep_frames=args.keep_frames, passes=args.passes,
+                          rig_profile=args.rig_profile)
+    with live_view(args, args.out), shown(not args.no_progress):
+        report = run_demo(options)
+        _print_summary(args, report)
+    return 0
+
+
+def _print_summary(args: argparse.Namespace, report: dict) -> None:
     acc = report["accuracy"]
     genus = report.get("genus", {})
     print(f"mesh: {args.out / 'mesh.ply'}  ({report['mesh']['triangles']} triangles, "
@@ -101,6 +126,11 @@ def run(args: argparse.Namespace) -> int:
               f"({acc['relative_to_diagonal']['accuracy_median'] * 100:.4f}% of the diagonal), "
               f"completeness {acc['completeness'] * 100:.1f}% within {acc['threshold_m'] * 1000:.2f} mm, "
               f"F-score {acc['f_score']:.3f}")
+    colour = report.get("colour")
+    if colour:
+        print(f"colour vs the true albedo: median delta E*ab {colour['delta_e_median']:.1f} after one exposure "
+              f"gain ({colour['exposure_gain']:.2f}), {colour['delta_e_median_as_stored']:.1f} as stored "
+              f"(CIELAB, {colour['vertices']} vertices)")
     true = report.get("observed_true_calibration") or report.get("accuracy_true_calibration")
     if true and true.get("accuracy_median_m"):
         print(f"with the true calibration instead of the estimated one: median "
@@ -114,4 +144,6 @@ def run(args: argparse.Namespace) -> int:
                   f"{_f(row['median_pct_diagonal'], '.4f'):>7} {_f(row['completeness'], '.3f'):>8} "
                   f"{_f(row['f_score'], '.3f'):>5} {row['watertight']!s:>10} {_f(row['capture_s'], '.0f'):>9}")
     print(f"report: {args.out / 'report.json'}  total {report['timings_s']['total']:.1f} s")
-    return 0
+    size = sum(p.stat().st_size for p in args.out.rglob("*") if p.is_file())
+    print(f"on disk: {size / 1e6:.0f} MB in {args.out} (--keep-frames {args.keep_frames}"
+          + ("; 'all' keeps every frame, to decode again)" if args.keep_frames != "all" else ")"))

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from calibration.errors import ScannerError
 from scanner.commands.args import int_at_least
+from scanner.commands.view import add_view_options, live_view
 
 NAME = "scan"
 
@@ -33,8 +34,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="new session folder (with --rig)")
     p.add_argument("--method", default=None, help="scan method (default: the rig file's [scan] method)")
     p.add_argument("--views", type=int_at_least(1), default=None, help="turntable stations (default: the rig file's)")
+    p.add_argument("--new-pass", action="store_true",
+                   help="with --resume: capture a further pass of the session (SESSION/pass_2, ...) after laying "
+                        "the object down in another position; the passes are registered to each other and "
+                        "fused, underside included (SESSION/mesh_passes.ply)")
     p.add_argument("--no-reconstruct", action="store_true", help="only capture")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_view_options(p)
     return p
 
 
@@ -43,24 +49,46 @@ def _resume_command(session: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from drivers.errors import DeviceError
-    from scanner.sessions.capture import CaptureFault
-    from scanner.sessions.start import resume_scan, start_scan
-
     if args.rig is not None and args.out is None:
         raise ScannerError("--rig needs --out SESSION (a new folder for the session)")
     if args.resume is not None and args.out is not None:
         raise ScannerError("--resume continues the session in place; drop --out")
+    if args.new_pass and args.resume is None:
+        raise ScannerError("--new-pass adds a pass to an existing session: give --resume SESSION")
     session_path = args.resume if args.resume is not None else args.out
+    from scanner.progress.terminal import shown
+
+    with live_view(args, session_path) as live, shown(not args.no_progress):
+        code = _scan(args, session_path)
+        if live is not None and code:
+            live.finish(f"stopped (exit status {code})")
+    return code
+
+
+def _scan(args: argparse.Namespace, session_path: Path) -> int:
+    from drivers.errors import DeviceError
+    from scanner.sessions.capture import CaptureFault
+    from scanner.sessions.start import resume_scan, start_scan
+
     previous = signal.getsignal(signal.SIGTERM)
 
     def on_term(signum, frame):
         raise Terminated()
 
     signal.signal(signal.SIGTERM, on_term)
-    progress = not args.no_progress
+    progress = not args.no_progress or args.view
     try:
-        if args.resume is not None:
+        if args.new_pass:
+            from scanner.sessions.folder import Session
+            from scanner.sessions.passes import add_pass, next_pass_folder
+
+            folder = next_pass_folder(Session(args.resume))
+            if not (folder / "session.json").exists() and sys.stdin.isatty():
+                input(f"lay the object on the platform in a new position (e.g. on its side) for {folder.name}, "
+                      f"then press Enter ")
+            session_path = folder
+            outcome = add_pass(args.resume, progress=progress)
+        elif args.resume is not None:
             outcome = resume_scan(args.resume, method=args.method, views=args.views, progress=progress)
         else:
             outcome = start_scan(args.rig, args.out, method=args.method, views=args.views, progress=progress)
@@ -95,4 +123,10 @@ def run(args: argparse.Namespace) -> int:
         return 130
     print(f"mesh: {session_path / 'mesh.ply'}  ({len(result.triangles)} triangles, "
           f"watertight: {result.mesh_stats.watertight})")
+    if args.new_pass:
+        from scanner.sessions.passes import reconstruct_passes
+
+        record = reconstruct_passes(args.resume, progress=progress)   # the first pass, then this one
+        print(f"passes: {record['mesh']}  ({record['merged']} of {record['passes']} passes merged, "
+              f"{record['mesh_stats']['triangles']} triangles, genus {record['mesh_stats']['genus']})")
     return 0

@@ -30,6 +30,7 @@ import numpy as np
 from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from scanner.geometry.range_scan import RangeScan
+from scanner.geometry.surface_colour import with_surface_colour
 from scanner.geometry.working_volume import WorkingVolume
 
 
@@ -48,12 +49,20 @@ class FrameSpec:
         Laser ``i`` on when ``lasers[i]``; lasers beyond the tuple are off.
     exposure_s : float or None
         Exposure for this frame; None: the camera's configured exposure.
+    colour : bool
+        Store this frame in colour when the camera gives colour (e.g. the white frame, which
+        colours the mesh); other frames of a method that is not ``colour`` are stored grey.
+    camera : str
+        Which camera takes it: ``"camera"`` (the main one) or a name of ``Rig.cameras``
+        (e.g. ``"right"``, the second camera of a stereo pair).
     """
 
     name: str
     pattern: str | None = None
     lasers: tuple[bool, ...] = ()
     exposure_s: float | None = None
+    colour: bool = False
+    camera: str = "camera"
 
 
 @dataclass(frozen=True)
@@ -141,11 +150,12 @@ class MethodScan:
 
 @dataclass(frozen=True)
 class DeviceNeeds:
-    """The devices a method uses besides the camera."""
+    """The devices a method uses besides the camera (``cameras``: names of further cameras)."""
 
     projector: bool = False
     lasers: int = 0
     turntable: bool = True
+    cameras: tuple[str, ...] = ()
 
 
 class ScanMethod(ABC):
@@ -196,10 +206,23 @@ class ScanMethod(ABC):
                                f"the {self.name} method cannot decode it")
         return tuple(size)
 
+    def scan_count(self, stations: int) -> int | None:
+        """How many range scans :meth:`range_scans` yields for ``stations`` captured stations (for
+        progress; None if not known in advance). Default: one per station."""
+        return stations
+
     @abstractmethod
     def range_scans(self, reader: SessionReader, calibration: RigCalibration, *,
                     volume: WorkingVolume) -> Iterator[MethodScan]:
         """Range scans from the captured frames, posed from the reported turntable angles."""
+
+
+def with_white_frame_colour(scan: RangeScan, reader: SessionReader, station: int, white: str, black: str,
+                            calibration: RigCalibration) -> RangeScan:
+    """``scan`` coloured from station ``station``'s projector-white and black frames (named ``white``,
+    ``black``; :mod:`scanner.geometry.surface_colour`)."""
+    frames = reader.load_frames(station, [white, black])
+    return with_surface_colour(scan, frames[0], frames[1], calibration)
 
 
 def parse_options(cls: type, values: Mapping[str, Any], *, what: str) -> Any:

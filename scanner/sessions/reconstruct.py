@@ -16,6 +16,7 @@ calibration (say, a later, better one) can be used instead of the session's;
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
@@ -24,7 +25,6 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from calibration.atomic_io import write_text_atomic
 from calibration.errors import ScannerError
@@ -32,9 +32,13 @@ from calibration.rig_calibration import RigCalibration
 from scanner import __version__
 from scanner.geometry.range_scan import RangeScan
 from scanner.geometry.working_volume import WorkingVolume
-from scanner.io.ply import write_ply
+from scanner.io import previews
+from scanner.io.mesh import Mesh, write_mesh
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.methods.base import MethodScan
+from scanner.progress.events import artifact, task
 from scanner.registration.multiview import RegistrationOptions
+from scanner.registration.turntable_prior import turntable_prior
 from scanner.sessions.folder import Session
 from scanner.sessions.start import session_method
 
@@ -48,18 +52,56 @@ def default_voxel_m(camera_width: int) -> float:
     return float(np.clip(0.001 * 1280 / camera_width, 0.0007, 0.004))
 
 
+def _turntable_step_deg(session: Session) -> float | None:
+    """The turntable's step from its driver settings (``steps_per_rev``), if the rig file gives one."""
+    settings = (session.manifest.devices.get("turntable") or {}).get("settings") or {}
+    try:
+        steps = float(settings["steps_per_rev"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return 360.0 / steps if steps > 0 else None
+
+
+def registration_options(session: Session, calibration: RigCalibration | None = None) -> RegistrationOptions:
+    """Pose-refinement options from what the rig's calibration measured and its rig file states.
+
+    The turntable prior's uncertainty comes from the calibration's turntable
+    quality (angle scatter, axis residuals), the firmware's step and the rig
+    file's stated repeatability (:mod:`scanner.registration.turntable_prior`);
+    never from a simulator's own figures.
+    """
+    cal = calibration if calibration is not None else session.calibration
+    prior = turntable_prior(cal.quality, step_deg=_turntable_step_deg(session),
+                            repeatability_deg=session.manifest.turntable_repeatability_deg)
+    log.info("turntable prior: %.3f deg about the axis, %.3f deg tilt, %.3f mm (%s)", prior.turntable_sigma_deg,
+             prior.turntable_tilt_sigma_deg, prior.turntable_sigma_m * 1e3, prior.source)
+    return prior.options()
+
+
 def default_options(session: Session, *, voxel_m: float | None = None, register_views: bool = True
                     ) -> ReconstructOptions:
-    """The reconstruction options the demo uses, from the session's camera and turntable figures."""
+    """The reconstruction options the demo uses, from the session's camera and its rig's calibration."""
     m = session.manifest
     options = ReconstructOptions(voxel_m=voxel_m or default_voxel_m(m.camera_size[0]))
     if not register_views:
         return replace(options, registration=None)
-    if m.turntable_repeatability_deg is not None:
-        # The stated repeatability of one move; two independent moves separate consecutive views.
-        sigma = max(np.sqrt(2.0) * float(m.turntable_repeatability_deg), 0.02)
-        options = replace(options, registration=RegistrationOptions(turntable_sigma_deg=sigma))
-    return options
+    return replace(options, registration=registration_options(session))
+
+
+def decoded_preview(ms: MethodScan) -> np.ndarray:
+    """An RGB picture of a view's decoding: the projector column each pixel saw (structured light),
+    else the range scan's depth; black where nothing was decoded."""
+    proj_x = getattr(ms.products, "projector_x", None)
+    if proj_x is not None and np.shape(proj_x) == ms.scan.valid.shape:
+        return previews.colour_map(proj_x, np.isfinite(proj_x))
+    return previews.colour_map(ms.scan.depth, ms.scan.valid)
+
+
+def preview_points(scan: RangeScan, *, max_points: int = 20_000) -> np.ndarray:
+    """Up to ``max_points`` of a range scan's points in the turntable frame, (N, 3) float32 (evenly thinned)."""
+    points = scan.world_points()[0]
+    step = max(1, -(-len(points) // max_points))
+    return np.ascontiguousarray(points[::step], dtype=np.float32)
 
 
 def _build_scans(session: Session, calibration: RigCalibration, work: Path,
@@ -74,17 +116,22 @@ def _build_scans(session: Session, calibration: RigCalibration, work: Path,
     for stale in (folder / "index.json", work / "poses.json"):
         stale.unlink(missing_ok=True)
     stream = method.range_scans(session, calibration, volume=volume)
-    for ms in tqdm(stream, desc="range scans", unit="scan", disable=not progress, leave=False):
-        t = time.perf_counter()
-        ms.scan.save(folder / f"{ms.label}.npz")
-        per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
-        for k, v in ms.timings_s.items():
-            per_view.setdefault(k, []).append(v)
-        if ms.scan.count == 0:
-            log.warning("%s produced no points inside the working volume", ms.label)
-        first = first if first is not None else ms.products
-        scans.append(ms.scan)
-        labels.append(ms.label)
+    total = method.scan_count(len(session.captured_stations()))
+    with task("range_scans", f"range scans ({method.name})", total=total, unit="scan", enabled=progress) as bar:
+        for ms in stream:
+            t = time.perf_counter()
+            ms.scan.save(folder / f"{ms.label}.npz")
+            per_view.setdefault("save_scan", []).append(time.perf_counter() - t)
+            for k, v in ms.timings_s.items():
+                per_view.setdefault(k, []).append(v)
+            if ms.scan.count == 0:
+                log.warning("%s produced no points inside the working volume", ms.label)
+            first = first if first is not None else ms.products
+            scans.append(ms.scan)
+            labels.append(ms.label)
+            bar.advance(scan=ms.label, points=ms.scan.count)
+            artifact("decoded_map", functools.partial(decoded_preview, ms), enabled=progress, label=ms.label)
+            artifact("points", functools.partial(preview_points, ms.scan), enabled=progress, label=ms.label)
     if sum(s.count for s in scans) == 0:
         raise ScannerError("no station produced any 3D points inside the working volume: is the object lit "
                            "and inside the working volume, and the calibration right?")
@@ -129,6 +176,9 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     calibration = calibration if calibration is not None else session.calibration
     if from_stage not in STAGES:
         raise ScannerError(f"unknown stage {from_stage!r}; stages: {', '.join(STAGES)}")
+    if from_stage == "scans" and session.frames_removed:
+        raise ScannerError(f"the frames of {session.path} were removed after its range scans were made "
+                           f"(--keep-frames); reconstruct from them with --from-stage poses")
     options = options or default_options(session)
     timings: dict[str, float] = {}
     per_view: dict[str, list[float]] = {}
@@ -140,14 +190,21 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     else:
         if method_options:
             raise ScannerError("--method-option changes the range scans: rerun from the scans stage")
-        scans = _load_scans(work)
+        source = work
+        if (not (work / "scans" / "index.json").exists() and calibration is session.calibration
+                and (session.path / "scans" / "index.json").exists()):
+            source = session.path       # a new work folder reprocessing the session's own range scans
+        scans = _load_scans(source)
     timings["scans"] = time.perf_counter() - t
     t = time.perf_counter()
     reg = None
     if from_stage == "mesh":
         scans = _load_poses(work, scans)
     else:
-        reg = register(work, scans, options)
+        with task("registration", "registering the views (ICP, pose graph)", total=len(scans), unit="view",
+                  enabled=progress and options.registration is not None) as bar:
+            reg = register(work, scans, options)
+            bar.advance(len(scans))
         if reg is not None:
             scans = reg.apply(scans)
     timings["registration"] = time.perf_counter() - t
@@ -155,12 +212,15 @@ def reconstruct_session(session: Session | str | Path, *, options: ReconstructOp
     mesh = fuse(scans, options, progress=progress, timings=per_view)
     timings["fusion_meshing"] = time.perf_counter() - t
     out = mesh_path or work / "mesh.ply"
-    write_ply(out, mesh.vertices, mesh.triangles, mesh.normals,
-              comments=["scanner " + __version__, f"session {session.path.name}, method {method_name}"])
+    write_mesh(out, Mesh(mesh.vertices, mesh.triangles, mesh.normals,
+                         ["scanner " + __version__, f"session {session.path.name}, method {method_name}"],
+                         colours=mesh.colours))
+    calibration_name = "session" if calibration is session.calibration else calibration.source
+    artifact("mesh", lambda: Path(out), enabled=progress, triangles=len(mesh.triangles), calibration=calibration_name)
     record = {"software": f"scanner {__version__}", "from_stage": from_stage, "mesh": str(out),
               "options": asdict(options), "method_options": dict(method_options or {}), "timings_s": timings,
               "points_per_scan": [s.count for s in scans], "mesh_stats": mesh.stats.to_dict()}
-    record["calibration"] = "session" if calibration is session.calibration else calibration.source
+    record["calibration"] = calibration_name
     write_text_atomic(work / "reconstruction.json", json.dumps(record, indent=1, default=str))
     return Reconstruction(scans, reg, mesh.vertices, mesh.triangles, mesh.normals, mesh.stats, first,
-                          timings, per_view)
+                          timings, per_view, mesh.colours)

@@ -34,7 +34,7 @@ from calibration.errors import ScannerError
 from drivers.rig import Rig
 from scanner import __version__
 from scanner.geometry.working_volume import WorkingVolume
-from scanner.methods import ScanMethod, get_method
+from scanner.methods import ScanMethod, Station, get_method
 from scanner.sessions.capture import CaptureSummary, FaultPolicy, capture_session
 from scanner.sessions.folder import Manifest, Session, StationRecord
 from scanner.sessions.rig_file import RigFile, build_rig, load_rig_file, parse_rig_file
@@ -74,8 +74,8 @@ def _device_record(role: str, device, spec) -> dict:
 def _devices(rig: Rig, rig_file: RigFile) -> dict:
     specs = {d.role: d for d in rig_file.devices()}
     out = {role: _device_record(role, dev, specs.get(role)) for role, dev in
-           (("camera", rig.camera), ("projector", rig.projector), ("turntable", rig.turntable),
-            ("laser", rig.laser)) if dev is not None}
+           (("camera", rig.camera), ("right_camera", rig.cameras.get("right")), ("projector", rig.projector),
+            ("turntable", rig.turntable), ("laser", rig.laser)) if dev is not None}
     if rig.description:
         out["rig"] = rig.description
     return out
@@ -92,9 +92,9 @@ def _manifest(rig: Rig, rig_file: RigFile, method: ScanMethod, views: int | None
     projector_size = rig.projector.resolution if rig.projector is not None else None
     stations = method.stations(plan, projector_size=projector_size)
     volume = working_volume(rig, rig_file)
+    # Only what the rig file states: a simulated rig's description carries its simulator's own error
+    # figures, which no reconstruction may read (the registration prior comes from the calibration).
     repeat = rig_file.scan.turntable_repeatability_deg
-    if repeat is None:
-        repeat = rig.description.get("turntable_repeatability_deg")
     return Manifest(time.strftime("%Y-%m-%dT%H:%M:%S%z"), _software(), str(rig_file.path), rig_file.text,
                     _devices(rig, rig_file), "", method.name, method.options_dict(capture_only=True), plan,
                     tuple(stations), projector_size, tuple(rig.camera.resolution), volume.radius_m,
@@ -191,6 +191,10 @@ def session_method(session: Session, options: dict | None = None) -> ScanMethod:
     return get_method(m.method, values)
 
 
+def _plain(station: Station) -> Station:
+    return dataclasses.replace(station, frames=tuple(dataclasses.replace(f, colour=False) for f in station.frames))
+
+
 def resume_scan(path: str | Path, *, method: str | None = None, views: int | None = None,
                 progress: bool = True, rig: Rig | None = None) -> ScanOutcome:
     """Capture the stations of session ``path`` that are not complete (``rig``: as for :func:`start_scan`)."""
@@ -214,7 +218,9 @@ def resume_scan(path: str | Path, *, method: str | None = None, views: int | Non
             raise ScannerError(f"the rig's camera/projector are now {now} but {path} was captured with {then}; "
                                f"connect the same devices at the same resolutions, or start a new session")
         fresh = scan_method.stations(m.plan, projector_size=m.projector_size)
-        if tuple(fresh) != m.stations:
+        # Whether a frame is stored in colour does not change what is captured (sessions from before
+        # the flag resume as they were, storing every frame grey).
+        if [_plain(s) for s in fresh] != [_plain(s) for s in m.stations]:
             raise ScannerError(f"the stations of {path} differ from what this version of method {m.method!r} "
                                f"plans; resume it with the scanner version that started it ({m.software})")
         summary = _capture(session, rig, scan_method, rig_file.faults, progress)

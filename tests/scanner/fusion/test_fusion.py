@@ -92,11 +92,10 @@ def test_growing_the_block_table_does_not_change_the_result():
         volume.integrate(scan)
         meshes.append(volume.extract_mesh())
     assert len(meshes[0][0]) > 1000
-    # Extraction is multi-threaded, so compare the meshes independently of vertex order.
+    # Extraction is multi-threaded; the mesh comes out in canonical order, so it is identical.
     (v0, t0), (v1, t1) = meshes
-    np.testing.assert_array_equal(v0[np.lexsort(v0.T)], v1[np.lexsort(v1.T)])
-    corners = [np.sort(np.sort(v[t].reshape(len(t), 9), axis=1), axis=0) for v, t in meshes]
-    np.testing.assert_array_equal(corners[0], corners[1])
+    np.testing.assert_array_equal(v0, v1)
+    np.testing.assert_array_equal(t0, t1)
 
 
 def _plane_scan(camera, rays, depth_m, confidence) -> RangeScan:
@@ -129,3 +128,13 @@ def test_empty_scan_and_empty_volume():
     assert vertices.shape == (0, 3) and triangles.shape == (0, 3)
     with pytest.raises(ValueError):
         TsdfVolume(voxel_m=0.0)
+
+
+def test_a_volume_with_nothing_to_mesh_gives_an_empty_mesh():
+    """Open3D 0.20 raises 'SetVertexColors ... Tensor has shape {0}' here (the laser demo with 8 views did)."""
+    camera = _camera()
+    volume = TsdfVolume(voxel_m=0.002)
+    assert volume.integrate(_plane_scan(camera, _rays(camera), 0.3, 0.05)) > 0
+    vertices, triangles = volume.extract_mesh(weight_threshold=0.5)  # every voxel below the threshold
+    assert vertices.shape == (0, 3) and triangles.shape == (0, 3)
+    assert len(volume.extract_mesh(weight_threshold=0.01)[1]) > 0

@@ -12,7 +12,6 @@ from scanner.sessions.rig_file import BACKENDS, build_rig, load_rig_file, parse_
 from scanner.sessions.start import start_scan
 from tests.paths import EXAMPLES
 
-EXAMPLES = EXAMPLES
 SIM_RIG = """
 [camera]
 backend = "sim"

@@ -17,7 +17,6 @@ from scanner.sessions.start import start_scan
 from tests.paths import EXAMPLES
 
 pytestmark = pytest.mark.slow
-EXAMPLES = EXAMPLES
 VIEWS, WIDTH, SEED = 6, 96, 3
 
 
