@@ -24,7 +24,8 @@ other exception is a crash and is recorded as such. Prints one JSON object last:
     discarded frames included), and the per-pattern cost relative to the ideal rig's.
 
     python benchmarks/realism.py [--camera-width 640] [--views 16] [--laser-views 180]
-                                 [--profiles ideal,realistic,harsh] [--methods gray,phase,colour,laser]
+                                 [--profiles ideal,realistic,harsh]
+                                 [--methods gray,phase,colour,laser,active-stereo,sl-stereo]
                                  [--keep DIR]
 """
 
@@ -41,7 +42,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit_json, log
 
-METHODS = ("gray", "phase", "colour", "laser")
+METHODS = ("gray", "phase", "colour", "laser", "active-stereo", "sl-stereo")
 PROFILES = ("ideal", "realistic", "harsh")
 
 

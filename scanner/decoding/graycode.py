@@ -33,6 +33,7 @@ separation extra frames per view.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -43,6 +44,8 @@ import numpy as np
 
 from calibration.errors import ScannerError
 from scanner.decoding.robust import mixed_pixel_mask
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -159,6 +162,10 @@ class GrayCodeDecoding:
     column_contrast, row_contrast : (H, W) array of the frames' dtype
         The second weakest bit's ``|pattern - inverse|`` (the weakest bit is
         the one changing at a nearby stripe boundary).
+    column_step, row_step : int
+        Projector pixels per decoded stripe: 1, or ``2**k`` when the ``k`` finest bits were
+        below the camera's resolution and left out (:attr:`GrayDecodeOptions.min_resolved_fraction`);
+        ``column`` is then the first projector column of the pixel's stripe.
     """
 
     column: np.ndarray
@@ -169,6 +176,8 @@ class GrayCodeDecoding:
     modulation: np.ndarray
     column_contrast: np.ndarray
     row_contrast: np.ndarray
+    column_step: int = 1
+    row_step: int = 1
 
     def _margin(self, contrast: np.ndarray) -> np.ndarray:
         m = self.modulation.astype(np.float32)
@@ -211,6 +220,15 @@ class GrayDecodeOptions:
         Pixels whose modulation is below this fraction of the largest in their
         3x3 neighbourhood are invalid: mixed pixels on shadow and depth edges
         (:func:`scanner.decoding.robust.mixed_pixel_mask`). None keeps them.
+    min_resolved_fraction : float or None
+        The finest bits that fewer than this share of the lit pixels resolve (their
+        contrast above the bit threshold) are left out of the code, image-wide: their
+        stripes are finer than the camera's blur or its pixels (a soft lens, a small
+        sensor), and requiring them would invalidate every pixel rather than cost a
+        little precision, which the sub-pixel stripe edges of the coarser bits win back
+        (:func:`scanner.decoding.stripe_subpixel.refine_stripes` with the decoding's
+        ``column_step``). None keeps every bit (codes that need each of them: XOR codes,
+        phase unwrapping).
     """
 
     min_modulation: float = 12.0
@@ -218,6 +236,33 @@ class GrayDecodeOptions:
     min_bit_contrast_fraction: float = 0.08
     saturation_level: float | None = None
     min_neighbour_modulation_fraction: float | None = None
+    min_resolved_fraction: float | None = 0.5
+
+
+def _resolved_bits(frames: list[np.ndarray], white_i: int, black_i: int, pairs: list[tuple[int, int]],
+                   options: GrayDecodeOptions, scale: float) -> int:
+    """How many of ``pairs`` (most significant first) to decode: the finest unresolved ones left out.
+
+    Judged on every 4th row and column of the lit pixels, with the decoder's own bit threshold.
+    """
+    if options.min_resolved_fraction is None or len(pairs) < 3:
+        return len(pairs)
+    sub = (slice(None, None, 4), slice(None, None, 4))
+    white = frames[white_i][sub].astype(np.float32)
+    modulation = white - frames[black_i][sub]
+    lit = modulation >= options.min_modulation * scale
+    if lit.sum() < 100:
+        return len(pairs)
+    thr = np.maximum(modulation * options.min_bit_contrast_fraction,
+                     math.ceil(options.min_bit_contrast * scale))[lit]
+    keep = len(pairs)
+    while keep > 2:       # at least the two coarsest bits
+        pos, neg = pairs[keep - 1]
+        contrast = np.abs(frames[pos][sub].astype(np.float32) - frames[neg][sub])[lit]
+        if float(np.mean(contrast >= thr)) >= options.min_resolved_fraction:
+            break
+        keep -= 1
+    return keep
 
 
 def _threshold_scale(white: np.ndarray, dtype) -> float:
@@ -268,14 +313,24 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
     for axis, n in (("col", sequence.width), ("row", sequence.height)):
         bits = sorted((s for s in sequence.specs if s.axis == axis and not s.inverted), key=lambda s: -s.bit)
         axes.append((axis, n, [(by_name[s.name], by_name[s.name + "_inv"]) for s in bits]))
+    frames = [np.asarray(f) for f in frames]
+    white, black = by_name["white"], by_name["black"]
+    steps = {}
+    if sequence.xor_base_bit is None:
+        for i, (axis, n, pairs) in enumerate(axes):
+            keep = _resolved_bits(frames, white, black, pairs, options, scale)
+            steps[axis] = 1 << (len(pairs) - keep)
+            axes[i] = (axis, n, pairs[:keep])
+            if keep < len(pairs):
+                log.info("Gray-code %s: the %d finest bit(s) are below the camera's resolution; stripes of %d",
+                         axis, len(pairs) - keep, steps[axis])
+    axes = [(axis, n, pairs, steps.get(axis, 1)) for axis, n, pairs in axes]
     h, w = shape
     res = GrayCodeDecoding(
         column=np.empty(shape, np.int16), row=np.full(shape, -1, np.int16),
         column_valid=np.empty(shape, bool), row_valid=np.zeros(shape, bool), lit=np.empty(shape, bool),
         modulation=np.empty(shape, dtype), column_contrast=np.empty(shape, dtype),
-        row_contrast=np.zeros(shape, dtype))
-    frames = [np.asarray(f) for f in frames]
-    white, black = by_name["white"], by_name["black"]
+        row_contrast=np.zeros(shape, dtype), column_step=steps.get("col", 1), row_step=steps.get("row", 1))
 
     def strip(r0: int) -> None:
         rows = slice(r0, min(r0 + _STRIP_ROWS, h))
@@ -327,7 +382,7 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
     res.lit[rows] = lit > 0
     res.modulation[rows] = modulation
     top = np.iinfo(dtype).max if dtype.kind == "u" else np.finfo(dtype).max
-    for axis, n, pairs in axes:
+    for axis, n, pairs, step in axes:
         if not pairs:
             continue
         nbits = len(pairs)
@@ -358,12 +413,14 @@ def _decode_rows(frames: list[np.ndarray], white_i: int, black_i: int, axes, opt
         while shift < nbits:
             gray ^= gray >> shift
             shift *= 2
+        if step > 1:                # the finest bits left out: the first column of a wider stripe
+            gray *= gray.dtype.type(step)
         # One weak bit is allowed: next to a stripe boundary exactly one Gray bit is ambiguous, and
         # either reading is the right column or its neighbour (the sub-pixel stage then uses that
         # bit's zero crossing). Two weak bits mean the code cannot be trusted.
         ok = cv2.min(lit, cv2.compare(second, thr, cv2.CMP_GE))
         cv2.min(ok, cv2.compare(off, off_max, cv2.CMP_LE), dst=ok)
-        if n < (1 << nbits):
+        if n < (1 << nbits) * step:
             cv2.min(ok, cv2.compare(gray, n, cv2.CMP_LT), dst=ok)
         valid = ok > 0
         coord = gray.view(np.int16) if gray.dtype == np.uint16 else gray.astype(np.int16)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -222,8 +222,9 @@ def decode_phase_shift(frames: np.ndarray | list[np.ndarray], sequence: PhaseShi
                      for lv in range(len(sequence.periods_px[axis]))] for axis in sequence.axes}
     gray = None
     if sequence.unwrapping == "gray":
+        # Unwrapping needs every bit of its coarse code (none is left out as unresolved).
         gray = decode_gray_code([frames[i] for i in sequence.gray_frame_indices()], sequence.gray_sequence(),
-                                options=options.gray)
+                                options=replace(options.gray, min_resolved_fraction=None))
     res = PhaseDecoding(*(np.full(shape, np.nan, np.float32) for _ in range(2)),
                         *(np.zeros(shape, bool) for _ in range(2)),
                         *(np.zeros(shape, np.float32) for _ in range(4)),

@@ -32,11 +32,14 @@ def _trailing_zeros(values: np.ndarray) -> np.ndarray:
 
 
 def _refine_along_x(coord: np.ndarray, valid: np.ndarray,
-                    pairs: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """Refine integer stripe indices along axis 1 of (H, W) arrays; ``pairs[bit]`` = (pattern, inverse)."""
+                    pairs: dict[int, tuple[np.ndarray, np.ndarray]], step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Refine stripe indices along axis 1 of (H, W) arrays; ``pairs[bit]`` = (pattern, inverse).
+
+    ``step``: projector pixels per stripe (``coord`` is each stripe's first column).
+    """
     h, w = coord.shape
     c0, c1 = coord[:, :-1], coord[:, 1:]
-    is_edge = valid[:, :-1] & valid[:, 1:] & (np.abs(c1 - c0) == 1)
+    is_edge = valid[:, :-1] & valid[:, 1:] & (np.abs(c1.astype(np.int32) - c0) == step)
     ys, xs = np.nonzero(is_edge)
     hi = np.maximum(c0[ys, xs], c1[ys, xs])
     bit = _trailing_zeros(hi)
@@ -73,17 +76,19 @@ def _refine_along_x(coord: np.ndarray, valid: np.ndarray,
     el, vl = edge_pos[rows, li], edge_val[rows, li]
     er, vr = edge_pos[rows, ri], edge_val[rows, ri]
     c = coord.astype(np.float32)
-    both = valid & lv & rv & (np.abs(vl - c) == 0.5) & (np.abs(vr - c) == 0.5) & (vl != vr) & (er > el)
+    # The stripe [c, c + step) has its edges at c - 0.5 and c + step - 0.5 (either on the left).
+    lo, up = c - 0.5, c + (step - 0.5)
+    both = valid & lv & rv & (((vl == lo) & (vr == up)) | ((vl == up) & (vr == lo))) & (er > el)
     x = np.arange(w, dtype=np.float32)[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         interp = vl + (x - el) / (er - el) * (vr - vl)
-    out = np.where(both, interp, c).astype(np.float32)
+    out = np.where(both, interp, c + 0.5 * (step - 1)).astype(np.float32)
     out[~valid] = np.nan
     return out, both
 
 
 def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayCodeSequence, *,
-                   axis: str) -> tuple[np.ndarray, np.ndarray]:
+                   axis: str, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel projector coordinates for one axis of a Gray-code decoding.
 
     Parameters
@@ -95,6 +100,9 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
         The captured frames, in the order of ``sequence``.
     sequence : GrayCodeSequence
     axis : {"col", "row"}
+    step : int
+        Projector pixels per decoded stripe (the decoding's ``column_step`` or ``row_step``:
+        above 1 when its finest bits were left out).
 
     Returns
     -------
@@ -110,6 +118,6 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
     pairs = {b: (np.asarray(frames[by_name[f"{axis}_bit{b}"]]), np.asarray(frames[by_name[f"{axis}_bit{b}_inv"]]))
              for b in bits}
     if axis == "col":
-        return _refine_along_x(coord, valid, pairs)
-    out, refined = _refine_along_x(coord.T, valid.T, {b: (p.T, n.T) for b, (p, n) in pairs.items()})
+        return _refine_along_x(coord, valid, pairs, step)
+    out, refined = _refine_along_x(coord.T, valid.T, {b: (p.T, n.T) for b, (p, n) in pairs.items()}, step)
     return np.ascontiguousarray(out.T), np.ascontiguousarray(refined.T)

@@ -112,8 +112,8 @@ def decode_projector_maps(frames: np.ndarray, projector_size: tuple[int, int], *
     dec = decode_gray_code(crop, sequence)
     px = np.full((h, w), np.nan, np.float32)
     py = np.full((h, w), np.nan, np.float32)
-    px[rows, cols] = refine_stripes(dec.column, dec.column_valid, crop, sequence, axis="col")[0]
-    py[rows, cols] = refine_stripes(dec.row, dec.row_valid, crop, sequence, axis="row")[0]
+    px[rows, cols] = refine_stripes(dec.column, dec.column_valid, crop, sequence, axis="col", step=dec.column_step)[0]
+    py[rows, cols] = refine_stripes(dec.row, dec.row_valid, crop, sequence, axis="row", step=dec.row_step)[0]
     return px, py
 
 

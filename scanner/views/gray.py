@@ -56,11 +56,11 @@ def process_view(frames: np.ndarray, sequence: GrayCodeSequence, calibration: Ri
     dec = decode_gray_code(frames, sequence, options=options.decode)
     t1 = time.perf_counter()
     if options.subpixel:
-        px, _ = refine_stripes(dec.column, dec.column_valid, frames, sequence, axis="col")
-        py, _ = refine_stripes(dec.row, dec.row_valid, frames, sequence, axis="row")
-    else:
-        px = np.where(dec.column_valid, dec.column, np.nan).astype(np.float32)
-        py = np.where(dec.row_valid, dec.row, np.nan).astype(np.float32)
+        px, _ = refine_stripes(dec.column, dec.column_valid, frames, sequence, axis="col", step=dec.column_step)
+        py, _ = refine_stripes(dec.row, dec.row_valid, frames, sequence, axis="row", step=dec.row_step)
+    else:     # stripe centres
+        px = np.where(dec.column_valid, dec.column + 0.5 * (dec.column_step - 1), np.nan).astype(np.float32)
+        py = np.where(dec.row_valid, dec.row + 0.5 * (dec.row_step - 1), np.nan).astype(np.float32)
     t2 = time.perf_counter()
     conf = np.where(dec.row_valid, np.minimum(dec.column_margin, dec.row_margin), dec.column_margin)
     scan = triangulate(calibration.camera, calibration.projector, calibration.camera_from_projector,

@@ -42,11 +42,13 @@ def projector_coordinates(frames: np.ndarray, sequence: GrayCodeSequence, *, dec
     """Continuous projector column and row per pixel (NaN where undecoded) of one camera's frames."""
     dec = decode_gray_code(frames, sequence, options=decode or GrayDecodeOptions())
     if subpixel:
-        u, _ = refine_stripes(dec.column, dec.column_valid, frames, sequence, axis="col")
-        v = refine_stripes(dec.row, dec.row_valid, frames, sequence, axis="row")[0] if dec.row_valid.any() else None
-    else:
-        u = np.where(dec.column_valid, dec.column + 0.5, np.nan).astype(np.float32)
-        v = np.where(dec.row_valid, dec.row + 0.5, np.nan).astype(np.float32) if dec.row_valid.any() else None
+        u, _ = refine_stripes(dec.column, dec.column_valid, frames, sequence, axis="col", step=dec.column_step)
+        v = (refine_stripes(dec.row, dec.row_valid, frames, sequence, axis="row", step=dec.row_step)[0]
+             if dec.row_valid.any() else None)
+    else:     # stripe centres
+        u = np.where(dec.column_valid, dec.column + 0.5 * dec.column_step, np.nan).astype(np.float32)
+        v = (np.where(dec.row_valid, dec.row + 0.5 * dec.row_step, np.nan).astype(np.float32)
+             if dec.row_valid.any() else None)
     return u.astype(np.float32), None if v is None else v.astype(np.float32)
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from calibration.errors import ScannerError
-from scanner.decoding.graycode import bits_for, decode_gray_code, gray_code_sequence
+from scanner.decoding.graycode import GrayDecodeOptions, bits_for, decode_gray_code, gray_code_sequence
 from scanner.decoding.stripe_subpixel import refine_stripes
 
 
@@ -107,3 +107,24 @@ def test_12_bit_frames_in_16_bit_images_decode_like_8_bit_ones():
     d12 = decode_gray_code(frames12, seq)
     assert d8.column_valid.all()
     assert np.array_equal(d12.column_valid, d8.column_valid) and np.array_equal(d12.column, d8.column)
+
+
+def test_bits_finer_than_the_camera_resolves_are_left_out_and_edges_win_the_precision_back():
+    # A camera with ~1.5 of its pixels of blur, two projector columns a pixel: the two finest
+    # bits average out. Requiring them invalidated almost every pixel; left out, the stripes are
+    # 4 columns wide and their edges (bit 2's zero crossings) give sub-pixel columns again.
+    seq = gray_code_sequence(256, 96)
+    frames, map_x, map_y = _camera_view(seq, scale=0.5, offset=1.3, blur=3.0, noise=1.0)
+    inside = (map_x > 6) & (map_x < 249) & (map_y > 6) & (map_y < 89)
+    strict = decode_gray_code(frames, seq, options=GrayDecodeOptions(min_resolved_fraction=None))
+    d = decode_gray_code(frames, seq)
+    assert strict.column_step == 1 and strict.column_valid[inside].mean() < 0.05
+    assert d.column_step == 4 and d.column_valid[inside].mean() > 0.9
+    assert np.all(d.column[d.column_valid] % 4 == 0)
+    px, refined = refine_stripes(d.column, d.column_valid, frames, seq, axis="col", step=d.column_step)
+    ok = inside & d.column_valid
+    assert refined[ok].mean() > 0.8
+    assert np.median(np.abs(px - map_x)[ok & refined]) < 0.08     # measured 0.037 (of a 4-column stripe)
+    # Unrefined pixels keep their stripe's centre, not its first column.
+    centre, _ = refine_stripes(d.column, d.column_valid & ~refined, frames, seq, axis="col", step=4)
+    assert np.nanmedian(np.abs(centre - map_x)[ok & ~refined]) < 2.0
