@@ -155,3 +155,17 @@ def test_the_projector_methods_on_the_harsh_rig_give_a_mesh_or_say_what_defeated
         return
     assert report["rig_profile"] == "harsh"
     assert all(report["methods"][m]["mesh"]["triangles"] > 0 for m in methods)
+
+
+def test_a_camera_with_1_5_px_of_blur_scans(tmp_path):
+    # (That it calibrates, every view kept: tests/calibration/test_soft_lenses.py.) At 320 pixels
+    # 1.5 px of blur averages out the Gray code's two finest bits; the decoder leaves them out
+    # instead of invalidating the pixels (it kept ~600 points a view, 0.4% of the diagonal, 3%
+    # complete). Measured here: 20.8k points, 0.240% of the diagonal, 74.7% of the observed surface
+    # (at 0.5 px: 21.8k, 0.175%, 79.9%).
+    report = run_demo(DemoOptions(out_dir=tmp_path, views=4, camera_width=320, seed=1, progress=False,
+                                  true_calibration=True, rig_options={"camera_blur_px": 1.5}))
+    seen = report["observed"]
+    assert report["points"]["total"] > 0.5 * 20757 and report["mesh"]["triangles"] > 1000
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.0024
+    assert seen["completeness"] > 0.6
