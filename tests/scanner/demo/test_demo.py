@@ -144,7 +144,7 @@ def test_unknown_method_is_refused(tmp_path):
 
 
 def test_the_projector_methods_on_the_harsh_rig_give_a_mesh_or_say_what_defeated_them(tmp_path):
-    # (All four methods at full size, estimated calibration included: benchmarks/realism.py.)
+    # (Every method, estimated calibration included: benchmarks/realism.py.)
     methods = ("gray", "phase", "colour")
     options = DemoOptions(out_dir=tmp_path, views=3, camera_width=96, progress=False, methods=methods,
                           true_calibration=True, rig_profile="harsh")
