@@ -91,13 +91,23 @@ def test_real_photographs_lose_no_view_opencv_fits_within_its_typical_residual(f
     assert not set(kept) & set(result.rejected), result.rejected
 
 
+@pytest.fixture(scope="module")
+def real_checker():
+    """The desktop turntable's real checkerboard photographs, their board and plain calibration (None: absent)."""
+    if not REAL_CHECKER.is_dir():
+        return None
+    images = [(f.name, cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)) for f in sorted(REAL_CHECKER.glob("*.jpg"))]
+    board = parse_board("checkerboard:8x6:0.04")
+    return images, board, calibrate_camera(images, board)
+
+
 def _statistics(result) -> dict:
     per_view = np.array(list(result.per_view_rms_px.values()))
     return {"rms": result.rms_px, "spread": per_view.max() / np.median(per_view),
             "dropped": set(result.rejected.values()) - {"board not found"}}
 
 
-def test_a_board_seen_through_the_simulated_lens_calibrates_as_real_photographs_do():
+def test_a_board_seen_through_the_simulated_lens_calibrates_as_real_photographs_do(real_checker):
     views, board, truth = _board_views(poses=12, camera_width=640, profile="realistic")
     sim = calibrate_camera(views, board)
     got = _statistics(sim)
@@ -109,16 +119,15 @@ def test_a_board_seen_through_the_simulated_lens_calibrates_as_real_photographs_
     fx_error = sim.camera.K[0, 0] / truth.K[0, 0] - 1
     assert abs(fx_error) < 2 * 0.0026 and abs(fx_error) > 3 * sim.std["fx"] / sim.camera.K[0, 0]
     assert sim.residual_field.count.sum() == sum(len(d) for d in sim.detections.values())
-    if not REAL_CHECKER.is_dir():
+    if real_checker is None:
         return
     # The real 640x480 webcam photographs of the desktop turntable: every view kept, RMS 0.14 px, the
     # worst view 2.0x the median. The simulated views are cleaner (no JPEG, no hand shake): within 4x.
-    images = [(f.name, cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)) for f in sorted(REAL_CHECKER.glob("*.jpg"))]
-    real = _statistics(calibrate_camera(images, parse_board("checkerboard:8x6:0.04")))
+    real = _statistics(real_checker[2])
     assert not real["dropped"] and real["rms"] / 4 < got["rms"] < real["rms"] and got["spread"] <= 2 * real["spread"]
 
 
-def test_the_board_shape_can_be_estimated_and_a_real_print_is_not_flat():
+def test_the_board_shape_can_be_estimated_and_a_real_print_is_not_flat(real_checker):
     from calibration.intrinsics import IntrinsicsOptions
     from tests.calibration.synth import board_poses, render_board
     from tests.calibration.test_intrinsics import CAM, CHECKER
@@ -128,11 +137,9 @@ def test_the_board_shape_can_be_estimated_and_a_real_print_is_not_flat():
     flat = calibrate_camera(views, CHECKER, options=IntrinsicsOptions(refine_board=True))
     assert flat.board_points is not None and flat.board_flatness_mm() < 0.3      # measured 0.15 mm: noise
     assert flat.quality()["board_refined"] and flat.detections["v0.png"].object_points is not None
-    if not REAL_CHECKER.is_dir():
+    if real_checker is None:
         return
-    images = [(f.name, cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)) for f in sorted(REAL_CHECKER.glob("*.jpg"))]
-    board = parse_board("checkerboard:8x6:0.04")
-    plain = calibrate_camera(images, board)
+    images, board, plain = real_checker
     shaped = calibrate_camera(images, board, options=IntrinsicsOptions(refine_board=True))
     # Measured: the real print is 1.0 mm from flat; RMS 0.140 -> 0.096 px; the field's structure goes.
     assert shaped.board_flatness_mm() == pytest.approx(1.0, rel=0.5)
