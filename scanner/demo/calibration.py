@@ -31,6 +31,7 @@ from calibration.rig_calibration import RigCalibration
 from calibration.stereo import StereoOptions
 from drivers.rig import Rig
 from scanner.rig_calibration.laser_session import (
+    LaserCalibrationOptions,
     calibrate_laser_folder,
     capture_laser_calibration,
     with_laser_planes,
@@ -91,10 +92,14 @@ def _calibrate(folder: Path, rig: Rig, lasers: bool, stereo: bool,
         calibration = with_stereo(calibration, *calibrate_stereo_folder(
             folder / "stereo", board=options.board, options=StereoOptions(left_camera=calibration.camera)))
     if lasers:
+        # The same printed board, with the square as measured (the nominal one would scale every
+        # board pose, and the planes with them: 1.5 mm off at 0.3% on the realistic rig).
+        laser_options = LaserCalibrationOptions(board=options.board)
         laser_folder = folder / "laser"
         if not (laser_folder / "laser_calibration.json").exists():
-            capture_laser_calibration(laser_folder, rig)
-        calibration = with_laser_planes(calibration, calibrate_laser_folder(laser_folder, calibration.camera))
+            capture_laser_calibration(laser_folder, rig, options=laser_options)
+        calibration = with_laser_planes(calibration, calibrate_laser_folder(laser_folder, calibration.camera,
+                                                                            options=laser_options))
     return calibration
 
 
