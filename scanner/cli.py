@@ -19,8 +19,8 @@ from calibration.errors import ScannerError
 log = logging.getLogger("scanner")
 
 #: Subcommand modules (in ``scanner.commands``), in the order ``scanner --help`` lists them.
-COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "merge", "stereo",
-            "export", "view"]
+COMMANDS = ["demo", "devices", "board", "calibrate", "calibration", "scan", "reconstruct", "merge", "batch",
+            "stereo", "export", "view"]
 
 
 class _Parser(argparse.ArgumentParser):

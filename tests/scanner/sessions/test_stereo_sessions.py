@@ -48,7 +48,7 @@ def test_an_active_stereo_session_captures_both_cameras_and_reconstructs(tmp_pat
     assert [(f["name"], f["camera"]) for f in frames] == [("speckle_left", "camera"), ("speckle_right", "right")]
     assert manifest["devices"]["right_camera"]["backend"] == "sim"
     record = json.loads((tmp_path / "S" / "frames" / "station_000" / "station.json").read_text())
-    assert [f["file"] for f in record["frames"]] == ["000_speckle_left.png", "001_speckle_right.png"]
+    assert [f["file"] for f in record["frames"]] == ["000_speckle_left.tif", "001_speckle_right.tif"]
     left, right = outcome.session.load_frames(0, ["speckle_left", "speckle_right"])
     assert left.shape == right.shape and not np.array_equal(left, right)
     result = reconstruct_session(outcome.session, progress=False)
