@@ -20,6 +20,7 @@ import argparse
 import functools
 import itertools
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -34,6 +35,9 @@ from stereo_data import MIDDLEBURY, ROOT, TUNING, middlebury, score, synthetic
 from scanner.stereo import make_options, match, matcher_names, refine
 from scanner.stereo.sgbm import SGBMOptions
 from scanner.stereo.sgm import SGMOptions
+
+#: The default matcher without the weighted median of the filled pixels (the default before it).
+PLAIN = SGMOptions(wm_radius=0)
 
 
 def log(*a):
@@ -109,28 +113,31 @@ def _timed(fn, runs):
     return out, float(statistics.median(times))
 
 
-def _process(pair, method, runs, folder):
+def _process(pair, method, runs, folder, extra=()):
     """Median wall time of ``scanner stereo`` as a whole process, after one warm-up."""
     cmd = [str(ROOT / ".venv" / "bin" / "scanner"), "stereo", str(pair.left_path), str(pair.right_path),
            "--max-disp", str(pair.max_disp), "--out", str(Path(folder) / f"{pair.name}_{method}.pfm"),
-           "--method", method]
+           "--method", method, *extra]
     subprocess.run(cmd, check=True, capture_output=True)
     times = []
     for _ in range(runs):
+        c = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
-        times.append(time.perf_counter() - t)
+        wall = time.perf_counter() - t
+        d = resource.getrusage(resource.RUSAGE_CHILDREN)
+        times.append((wall, d.ru_utime + d.ru_stime - c.ru_utime - c.ru_stime))
     return times
 
 
-def benchmark(pair_names, runs, skip):
+def benchmark(pair_names, runs, skip, whole_only=False):
     results = {}
     for name in pair_names:
         pair = middlebury(name)
         log(f"{name}: {pair.left.shape[1]}x{pair.left.shape[0]}, disparities 0..{pair.max_disp - 1}")
         rows = {}
         for method in matcher_names():
-            if method in skip:
+            if method in skip or (whole_only and method not in ("sgm", "sgbm")):
                 continue
             r, t = _timed(functools.partial(match, pair.left, pair.right, method=method, max_disp=pair.max_disp),
                           1 if method == "graphcut" else runs)
@@ -138,18 +145,31 @@ def benchmark(pair_names, runs, skip):
             if r.filled.any():
                 rows[method]["matched_before_filling"] = float(np.mean(r.matched[pair.truth > 0]))
             log(f"  {method:9s} {rows[method]}")
+            if method == "sgm":       # the default before the weighted median of the filled pixels
+                r, t = _timed(functools.partial(match, pair.left, pair.right, method=method, max_disp=pair.max_disp,
+                                                options=PLAIN), runs)
+                rows["sgm-plain"] = {**score(r.disparity, pair.truth), "time_s": t}
+                log(f"  sgm-plain {rows['sgm-plain']}")
             if method == "sgbm":
                 why = np.where(np.isfinite(r.disparity), 0, refine.MISMATCHED).astype(np.uint8)
                 filled, _ = refine.fill_holes(r.disparity, why)
                 rows["sgbm+fill"] = {**score(filled, pair.truth), "time_s": None}
                 log(f"  sgbm+fill {rows['sgbm+fill']}")
         with tempfile.TemporaryDirectory() as tmp:
-            ours, theirs = [], []
-            for _ in range(runs):            # alternate, so both see the same machine load
+            ours, plain, theirs = [], [], []
+            for _ in range(runs):            # alternate, so all see the same machine load
                 ours += _process(pair, "sgm", 1, tmp)
+                plain += _process(pair, "sgm", 1, tmp, ("--option", "wm_radius=0"))
                 theirs += _process(pair, "sgbm", 1, tmp)
-        whole = {"sgm_s": statistics.median(ours), "sgbm_s": statistics.median(theirs)}
+        whole = {}
+        for key, runs_ in (("sgm", ours), ("sgm_plain", plain), ("sgbm", theirs)):
+            whole[f"{key}_s"] = statistics.median(w for w, _ in runs_)
+            whole[f"{key}_cpu_s"] = statistics.median(c for _, c in runs_)
         whole["time_ratio"] = whole["sgm_s"] / whole["sgbm_s"]
+        whole["plain_time_ratio"] = whole["sgm_plain_s"] / whole["sgbm_s"]
+        whole["cpu_ratio"] = whole["sgm_cpu_s"] / whole["sgbm_cpu_s"]
+        whole["plain_cpu_ratio"] = whole["sgm_plain_cpu_s"] / whole["sgbm_cpu_s"]
+        whole["plain_bad2_ratio"] = rows["sgm-plain"]["bad2"] / rows["sgbm"]["bad2"]
         whole["bad2_ratio"] = rows["sgm"]["bad2"] / rows["sgbm"]["bad2"]
         log(f"  whole processes: {whole}")
         results[name] = {"methods": rows, "whole_process": whole, "tuned_on": name in TUNING}
@@ -162,6 +182,8 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--skip", default="", help="methods to leave out, e.g. graphcut")
     ap.add_argument("--tune", action="store_true", help="run the grid searches on the tuning data instead")
+    ap.add_argument("--whole-only", action="store_true", help="only the default, sgm-plain and sgbm, then the "
+                    "whole-process comparison")
     args = ap.parse_args()
     if args.tune:
         pairs = tuning_pairs()
@@ -171,7 +193,7 @@ def main() -> None:
                "sgbm": {"bad2": b_sgbm, "options": asdict(o_sgbm)}}
     else:
         out = {"pairs": benchmark([p for p in args.pairs.split(",") if p], args.runs,
-                                  {s for s in args.skip.split(",") if s}),
+                                  {s for s in args.skip.split(",") if s}, args.whole_only),
                "defaults": {"sgm": asdict(make_options("sgm")), "sgbm": asdict(make_options("sgbm"))}}
     print(json.dumps(out, default=str))
 

@@ -18,7 +18,7 @@ import numpy as np
 from calibration.atomic_io import atomic_path
 from calibration.errors import ScannerError
 from scanner import __version__
-from scanner.io.mesh import Mesh, unit_in, unit_scale, units_comment
+from scanner.io.mesh import Mesh, file_mesh, unit_in, unit_scale, units_comment
 
 _HEADER_BYTES = 80
 _FACET = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
@@ -76,7 +76,8 @@ def read_stl(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
     header = data[:_HEADER_BYTES].decode("ascii", errors="replace")
     count = int(np.frombuffer(data[80:84], "<u4")[0]) if len(data) >= 84 else -1
     if count >= 0 and len(data) == 84 + count * _FACET.itemsize:
-        corners = np.frombuffer(data, _FACET, count=count, offset=84)["corners"].astype(np.float64)
+        with np.errstate(invalid="ignore"):         # a signalling NaN warns when cast; it is refused below
+            corners = np.frombuffer(data, _FACET, count=count, offset=84)["corners"].astype(np.float64)
     elif data.lstrip()[:5].lower() == b"solid":
         corners = _read_ascii(data, path)
         header = data.split(b"\n", 1)[0].decode("ascii", errors="replace")
@@ -89,5 +90,5 @@ def read_stl(path: str | os.PathLike, *, default_unit: str = "m") -> Mesh:
     unit = recorded or default_unit
     vertices, triangles = _weld(corners)
     comments = [header.strip()] if header.strip() else []
-    return Mesh(vertices * unit_scale(unit), triangles, comments=comments, unit=unit,
+    return file_mesh(path, vertices * unit_scale(unit), triangles, comments=comments, unit=unit,
                 unit_recorded=recorded is not None)

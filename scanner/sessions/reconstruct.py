@@ -43,6 +43,7 @@ from scanner.geometry.working_volume import WorkingVolume
 from scanner.io import previews
 from scanner.io.mesh import Mesh, write_mesh
 from scanner.merge.register_and_fuse import Reconstruction, ReconstructOptions, fuse, register
+from scanner.methods import method_class, method_names
 from scanner.methods.base import MethodScan, ScanMethod, StationFrames
 from scanner.progress.events import artifact, task
 from scanner.registration.alignment_cache import AlignmentCache
@@ -98,14 +99,24 @@ def registration_options(session: Session, calibration: RigCalibration | None = 
                             repeatability_deg=session.manifest.turntable_repeatability_deg)
     log.info("turntable prior: %.3f deg about the axis, %.3f deg tilt, %.3f mm (%s)", prior.turntable_sigma_deg,
              prior.turntable_tilt_sigma_deg, prior.turntable_sigma_m * 1e3, prior.source)
-    return prior.options()
+    overrides = dict(method_class(session.manifest.method).registration_overrides) \
+        if session.manifest.method in method_names() else {}
+    if overrides:
+        log.info("registration options of the %s method: %s", session.manifest.method, overrides)
+    return prior.options(**overrides)
 
 
 def default_options(session: Session, *, voxel_m: float | None = None, register_views: bool = True
                     ) -> ReconstructOptions:
-    """The reconstruction options the demo uses, from the session's camera and its rig's calibration."""
+    """The reconstruction options the demo uses, from the session's camera and its rig's calibration.
+
+    The voxel: ``voxel_m``, else the one an imported session's manifest suggests
+    (``devices["import"]["voxel_mm"]``, from its calibration), else from the camera's width.
+    """
     m = session.manifest
-    options = ReconstructOptions(voxel_m=voxel_m or default_voxel_m(m.camera_size[0]))
+    suggested = (m.devices.get("import") or {}).get("voxel_mm")
+    voxel_m = voxel_m or (float(suggested) / 1000.0 if suggested else default_voxel_m(m.camera_size[0]))
+    options = ReconstructOptions(voxel_m=voxel_m)
     if not register_views:
         return replace(options, registration=None)
     return replace(options, registration=registration_options(session))

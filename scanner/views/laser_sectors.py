@@ -26,6 +26,13 @@ the central angle, which :func:`scanner.merge.register_and_fuse.fuse` (and the p
 refinement) take unchanged. Sixteen sectors of 22.5 degrees keep the points of
 a sector visible from its central view and give the fusion 16 viewpoints, as a
 16-view structured-light scan.
+
+With one laser a sector is a strip of the surface only as wide as its turn, and neighbouring
+strips meet edge to edge, where the fusion leaves slits; ``overlap`` makes each sector take its
+neighbours' stations too (``overlap=1``: every station in three sectors, as the importer of the
+desktop-turntable capture sets it), so that every part of the surface is in two or three range
+scans. A face nearly parallel to the laser sheet is swept in a few steps, its stripes millimetres
+apart: ``max_edge_factor`` says how far apart stripes may be interpolated across.
 """
 
 from __future__ import annotations
@@ -69,6 +76,11 @@ class LaserScanOptions:
         Points this much behind the nearest in their cell are still visible.
     max_edge_factor : float
         Interpolating triangles with an edge longer than this times the median edge are dropped.
+    overlap : float
+        Each sector also takes the stations this fraction of a sector's width beyond either of its
+        edges (0: sectors do not overlap; 0.5: each station is in two sectors). With one laser a
+        sector is a strip of the surface as wide as its turn; overlapping strips let the fusion
+        and the registration see every part of the surface twice.
     """
 
     sectors: int = 16
@@ -78,10 +90,13 @@ class LaserScanOptions:
     cell_px: int = 3
     depth_tolerance_m: float = 0.004
     max_edge_factor: float = 3.0
+    overlap: float = 0.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.sectors <= 360:
             raise ValueError(f"sectors must be in 1..360, got {self.sectors}")
+        if not 0.0 <= self.overlap <= 2.0:
+            raise ValueError(f"overlap must be in 0..2 (sector widths), got {self.overlap}")
 
 
 def allowed_pixels(camera: CameraModel, plane: LaserPlane, camera_from_base: np.ndarray,
@@ -132,6 +147,21 @@ def station_points(camera: CameraModel, planes: list[LaserPlane], stripes: list[
 def sector_of(angle_deg: float, sectors: int) -> int:
     """Index of the sector (of ``sectors`` equal ones starting at 0 deg) holding ``angle_deg``."""
     return int(np.floor((angle_deg % 360.0) / (360.0 / sectors))) % sectors
+
+
+def sectors_of(angle_deg: float, sectors: int, overlap: float = 0.0) -> list[int]:
+    """The sectors that take a station at ``angle_deg``, its own first.
+
+    Sector ``j`` covers ``[j, j + 1)`` sector widths from 0 deg, grown by ``overlap`` widths on
+    either side (``[j - overlap, j + 1 + overlap)``), so a station is in ``1 + 2 * overlap``
+    sectors (rounded down or up by where it lies).
+    """
+    own = sector_of(angle_deg, sectors)
+    if overlap <= 0 or sectors == 1:
+        return [own]
+    x = (angle_deg % 360.0) / (360.0 / sectors)
+    rel = (x - np.arange(sectors) + sectors / 2.0) % sectors - sectors / 2.0     # from each sector's start
+    return [own] + [j for j in np.flatnonzero((rel >= -overlap) & (rel < 1.0 + overlap)).tolist() if j != own]
 
 
 def _circular_mean_deg(angles: np.ndarray) -> float:
@@ -239,7 +269,8 @@ def accumulate_sectors(camera: CameraModel, stations: list[StationPoints], camer
     """Group stations into ``options.sectors`` sectors and yield one range scan per non-empty sector."""
     groups: dict[int, list[StationPoints]] = {}
     for st in stations:
-        groups.setdefault(sector_of(st.angle_deg, options.sectors), []).append(st)
+        for k in sectors_of(st.angle_deg, options.sectors, options.overlap):
+            groups.setdefault(k, []).append(st)
     for k in sorted(groups):
         group = groups[k]
         angle = _circular_mean_deg(np.array([st.angle_deg for st in group]))
