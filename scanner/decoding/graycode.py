@@ -34,6 +34,7 @@ separation extra frames per view.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -45,6 +46,8 @@ import numpy as np
 from calibration.errors import ScannerError
 from scanner.decoding.gray_kernel import decode_axis_rows, prepare_rows
 from scanner.decoding.robust import mixed_pixel_mask
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,10 @@ class GrayCodeDecoding:
     column_contrast, row_contrast : (H, W) array of the frames' dtype
         The second weakest bit's ``|pattern - inverse|`` (the weakest bit is
         the one changing at a nearby stripe boundary).
+    column_step, row_step : int
+        Projector pixels per decoded stripe: 1, or ``2**k`` when the ``k`` finest bits were
+        below the camera's resolution and left out (:attr:`GrayDecodeOptions.min_resolved_fraction`);
+        ``column`` is then the first projector column of the pixel's stripe.
     """
 
     column: np.ndarray
@@ -171,6 +178,8 @@ class GrayCodeDecoding:
     modulation: np.ndarray
     column_contrast: np.ndarray
     row_contrast: np.ndarray
+    column_step: int = 1
+    row_step: int = 1
 
     def _margin(self, contrast: np.ndarray) -> np.ndarray:
         m = self.modulation.astype(np.float32)
@@ -213,6 +222,15 @@ class GrayDecodeOptions:
         Pixels whose modulation is below this fraction of the largest in their
         3x3 neighbourhood are invalid: mixed pixels on shadow and depth edges
         (:func:`scanner.decoding.robust.mixed_pixel_mask`). None keeps them.
+    min_resolved_fraction : float or None
+        The finest bits that fewer than this share of the lit pixels resolve (their
+        contrast above the bit threshold) are left out of the code, image-wide: their
+        stripes are finer than the camera's blur or its pixels (a soft lens, a small
+        sensor), and requiring them would invalidate every pixel rather than cost a
+        little precision, which the sub-pixel stripe edges of the coarser bits win back
+        (:func:`scanner.decoding.stripe_subpixel.refine_stripes` with the decoding's
+        ``column_step``). None keeps every bit (codes that need each of them: XOR codes,
+        phase unwrapping).
     """
 
     min_modulation: float = 12.0
@@ -220,6 +238,31 @@ class GrayDecodeOptions:
     min_bit_contrast_fraction: float = 0.08
     saturation_level: float | None = None
     min_neighbour_modulation_fraction: float | None = None
+    min_resolved_fraction: float | None = 0.5
+
+
+def _resolved_bits(stack: np.ndarray, white_i: int, black_i: int, pairs: np.ndarray,
+                   options: GrayDecodeOptions, scale: float) -> int:
+    """How many of ``pairs`` (frame indices, most significant first) to decode: the finest
+    unresolved ones left out. Judged on every 4th row and column of the lit pixels, with the
+    decoder's own bit threshold."""
+    if options.min_resolved_fraction is None or len(pairs) < 3:
+        return len(pairs)
+    sub = (slice(None, None, 4), slice(None, None, 4))
+    modulation = stack[white_i][sub].astype(np.float32) - stack[black_i][sub]
+    lit = modulation >= options.min_modulation * scale
+    if lit.sum() < 100:
+        return len(pairs)
+    thr = np.maximum(modulation * options.min_bit_contrast_fraction,
+                     math.ceil(options.min_bit_contrast * scale))[lit]
+    keep = len(pairs)
+    while keep > 2:       # at least the two coarsest bits
+        pos, neg = pairs[keep - 1]
+        contrast = np.abs(stack[pos][sub].astype(np.float32) - stack[neg][sub])[lit]
+        if float(np.mean(contrast >= thr)) >= options.min_resolved_fraction:
+            break
+        keep -= 1
+    return keep
 
 
 def _threshold_scale(white: np.ndarray, dtype) -> float:
@@ -285,12 +328,22 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         axes.append((axis, n, np.array([(index[s.name], index[s.name + "_inv"]) for s in bits],
                                        np.int64).reshape(-1, 2)))
     h = shape[0]
+    white, black = index["white"], index["black"]
+    steps = {}
+    if sequence.xor_base_bit is None:
+        for i, (axis, n, pairs) in enumerate(axes):
+            keep = _resolved_bits(stack, white, black, pairs, options, scale)
+            if keep < len(pairs):
+                steps[axis] = 1 << (len(pairs) - keep)
+                axes[i] = (axis, n, pairs[:keep])
+                log.info("Gray-code %s: the %d finest bit(s) are below the camera's resolution; stripes of %d",
+                         axis, len(pairs) - keep, steps[axis])
+    axes = [(axis, n, pairs, steps.get(axis, 1)) for axis, n, pairs in axes]
     res = GrayCodeDecoding(
         column=np.empty(shape, np.int16), row=np.full(shape, -1, np.int16),
         column_valid=np.empty(shape, bool), row_valid=np.zeros(shape, bool), lit=np.empty(shape, bool),
         modulation=np.empty(shape, dtype), column_contrast=np.empty(shape, dtype),
-        row_contrast=np.zeros(shape, dtype))
-    white, black = index["white"], index["black"]
+        row_contrast=np.zeros(shape, dtype), column_step=steps.get("col", 1), row_step=steps.get("row", 1))
     xor = -1 if sequence.xor_base_bit is None else int(sequence.xor_base_bit)
     luts = _lookup_tables(dtype, options, scale) if dtype.kind == "u" else None
 
@@ -367,7 +420,7 @@ def _decode_rows(frames: np.ndarray, white_i: int, black_i: int, axes, options: 
         prepare_rows(white, black, *luts, res.modulation[rows], lit, thr, off_max)
     top = np.iinfo(dtype).max if dtype.kind == "u" else np.finfo(dtype).max
     lit_out = res.lit[rows]
-    for axis, n, pairs in axes:
+    for axis, n, pairs, step in axes:
         if not len(pairs):
             continue
         # One weak bit is allowed: next to a stripe boundary exactly one Gray bit is ambiguous, and
@@ -377,8 +430,12 @@ def _decode_rows(frames: np.ndarray, white_i: int, black_i: int, axes, options: 
             out = res.column[rows], res.column_valid[rows], res.column_contrast[rows]
         else:
             out = res.row[rows], res.row_valid[rows], res.row_contrast[rows]
-        decode_axis_rows(frames, rows.start, rows.stop, pairs, lit, thr, off_max, n, xor_base_bit,
+        # With the finest bits left out the kernel decodes stripes ``step`` wide (-(-n // step) of
+        # them); each valid pixel's index becomes its stripe's first projector column.
+        decode_axis_rows(frames, rows.start, rows.stop, pairs, lit, thr, off_max, -(-n // step), xor_base_bit,
                          dtype.type(top), *out, lit_out)
+        if step > 1:
+            np.multiply(out[0], np.int16(step), out=out[0], where=out[1])
         lit_out = _NO_LIT
     if lit_out is not _NO_LIT:          # no axis was coded
         np.greater(lit, 0, out=lit_out)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -223,9 +223,11 @@ def decode_phase_shift(frames: np.ndarray | list[np.ndarray], sequence: PhaseShi
     gray = None
     if sequence.unwrapping == "gray":
         indices = list(sequence.gray_frame_indices())
-        gray = (decode_gray_code(frames, sequence.gray_sequence(), options=options.gray, frame_indices=indices)
+        # Unwrapping needs every bit of its coarse code (none is left out as unresolved).
+        gray_options = replace(options.gray, min_resolved_fraction=None)
+        gray = (decode_gray_code(frames, sequence.gray_sequence(), options=gray_options, frame_indices=indices)
                 if isinstance(frames, np.ndarray) and frames.ndim == 3 else
-                decode_gray_code([frames[i] for i in indices], sequence.gray_sequence(), options=options.gray))
+                decode_gray_code([frames[i] for i in indices], sequence.gray_sequence(), options=gray_options))
     res = PhaseDecoding(*(np.full(shape, np.nan, np.float32) for _ in range(2)),
                         *(np.zeros(shape, bool) for _ in range(2)),
                         *(np.zeros(shape, np.float32) for _ in range(4)),

@@ -32,8 +32,10 @@ from scanner.decoding.graycode import GrayCodeSequence
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _refine_lines(coord, valid, frames, table, out, refined):
-    """Refine integer stripe indices along axis 1 of (L, P) arrays (see :func:`refine_stripes`).
+def _refine_lines(coord, valid, frames, table, out, refined, step):
+    """Refine stripe indices along axis 1 of (L, P) arrays (see :func:`refine_stripes`).
+
+    ``step``: projector pixels per stripe (``coord`` is each stripe's first index).
 
     ``frames`` is (N, L, P); ``table[bit]`` holds the frame indices of that bit's pattern and
     inverse. Writes ``out`` (float32, NaN where invalid) and ``refined``.
@@ -52,7 +54,7 @@ def _refine_lines(coord, valid, frames, table, out, refined):
                 continue
             c0 = np.int64(coord[line, i])
             c1 = np.int64(coord[line, i + 1])
-            if abs(c1 - c0) != 1:
+            if abs(c1 - c0) != step:
                 continue
             hi = max(c0, c1)
             bit = 0
@@ -83,15 +85,19 @@ def _refine_lines(coord, valid, frames, table, out, refined):
             if valid[line, x] and left[x] >= 0 and right[x] < n - 1:
                 el, vl = edge_pos[left[x]], edge_val[left[x]]
                 er, vr = edge_pos[right[x]], edge_val[right[x]]
-                both = abs(vl - c) == 0.5 and abs(vr - c) == 0.5 and vl != vr and er > el
+                # The stripe [c, c + step) has its edges at c - 0.5 and c + step - 0.5 (either left).
+                lo, up = c - np.float32(0.5), c + np.float32(step - 0.5)
+                both = ((vl == lo and vr == up) or (vl == up and vr == lo)) and er > el
                 if both:
                     c = vl + (np.float32(x) - el) / (er - el) * (vr - vl)
+            if not both and step > 1:
+                c = c + np.float32(0.5 * (step - 1))       # the stripe's centre
             out[line, x] = c if valid[line, x] else np.nan
             refined[line, x] = both
 
 
 def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayCodeSequence, *,
-                   axis: str) -> tuple[np.ndarray, np.ndarray]:
+                   axis: str, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel projector coordinates for one axis of a Gray-code decoding.
 
     Parameters
@@ -103,6 +109,9 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
         The captured frames, in the order of ``sequence``.
     sequence : GrayCodeSequence
     axis : {"col", "row"}
+    step : int
+        Projector pixels per decoded stripe (the decoding's ``column_step`` or ``row_step``:
+        above 1 when its finest bits were left out).
 
     Returns
     -------
@@ -128,7 +137,7 @@ def refine_stripes(coord: np.ndarray, valid: np.ndarray, frames, sequence: GrayC
     out = np.empty(coord.shape, np.float32)
     refined = np.empty(coord.shape, bool)
     if axis == "col":
-        _refine_lines(coord, valid, stack, table, out, refined)
+        _refine_lines(coord, valid, stack, table, out, refined, int(step))
     else:                               # rows are refined along camera columns: transposed views
-        _refine_lines(coord.T, valid.T, stack.transpose(0, 2, 1), table, out.T, refined.T)
+        _refine_lines(coord.T, valid.T, stack.transpose(0, 2, 1), table, out.T, refined.T, int(step))
     return out, refined

@@ -41,9 +41,9 @@ from calibration.errors import ScannerError
 from calibration.rig_calibration import RigCalibration
 from drivers.registry import open_rig
 from scanner import __version__
-from scanner.demo.calibration import calibrate_sim_rig
+from scanner.demo.calibration import calibrate_sim_rig, measure_projector_latency
 from scanner.demo.colour_evaluation import evaluate_colour
-from scanner.demo.evaluation import evaluate_mesh
+from scanner.demo.evaluation import evaluate_mesh, evaluate_observed, genus, observed_fraction
 from scanner.demo.report import (
     calibration_report,
     json_default,
@@ -51,6 +51,7 @@ from scanner.demo.report import (
     registration_report,
     write_previews,
 )
+from scanner.fusion.support import measured_points, mesh_support
 from scanner.io.ply import read_ply, write_ply
 from scanner.io.removed_frames import KEEP_FRAMES
 from scanner.merge.passes import register_passes
@@ -110,6 +111,8 @@ class DemoOptions:
         turntable prior of the calibration; the stations within a sector keep their reported angles).
     true_calibration : bool
         Skip the calibration session and scan with the simulator's true calibration.
+    rig_profile : {"realistic", "ideal", "harsh"}
+        How hard the simulated rig is (:mod:`sim.profiles`); ``rig_options`` change single settings on top.
     stream : bool
         Reconstruct each station while the next is captured (:mod:`scanner.sessions.streaming`);
         False: after the whole capture. The mesh is the same either way.
@@ -142,6 +145,7 @@ class DemoOptions:
     method_options: dict = field(default_factory=dict)
     register: bool | None = None
     true_calibration: bool = False
+    rig_profile: str = "realistic"
     stream: bool = True
     quick: bool = False
     keep_frames: str = "decoded"
@@ -191,7 +195,8 @@ def rig_text(options: DemoOptions, method: str, calibration_file: str | None) ->
     if options.method_options:
         lines.append("[scan.options]")
         lines += [f"{k} = {_toml(v)}" for k, v in options.method_options.items()]
-    lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}"]
+    lines += ["[sim]", f"seed = {int(options.seed)}", f"up = {_toml(options.up)}",
+              f"profile = {_toml(options.rig_profile)}"]
     if options.simulated_camera_width is not None:
         lines.append(f"camera_width = {int(options.simulated_camera_width)}")
     if options.object_path is not None:
@@ -208,7 +213,8 @@ def _open_sim(options: DemoOptions, method: str, camera_width: int | None = None
     if stereo:
         rig_options.setdefault("stereo", True)
     return open_rig("sim", object_path=options.object_path, up=options.up, seed=options.seed,
-                    camera_width=camera_width or options.simulated_camera_width, **rig_options)
+                    camera_width=camera_width or options.simulated_camera_width, profile=options.rig_profile,
+                    **rig_options)
 
 
 def _check_settings(out: Path, options: DemoOptions) -> None:
@@ -254,7 +260,12 @@ def run_demo(options: DemoOptions) -> dict:
     with rig:
         true_calibration = rig.ground_truth.calibration()
         if options.true_calibration:
+            # The true geometry, but the projector's latency is measured as ever: it is not geometry,
+            # and a capture that does not wait for the pattern sees the previous one.
             calibration = true_calibration
+            latency = measure_projector_latency(out / "calibration", rig)
+            if latency is not None:
+                latency.store_in(calibration)
         else:
             t = time.perf_counter()
             with task("calibration", "calibration session (the simulated operator places the board)",
@@ -292,15 +303,42 @@ def run_demo(options: DemoOptions) -> dict:
         "mesh": main["passes"]["mesh"] if "passes" in main else main["mesh"],
         "accuracy": main["passes"]["accuracy"] if "passes" in main else main["accuracy"],
         "colour": main["colour"],
+        "observed": main.get("observed") if "passes" not in main else None,
+        "synthesised": main["synthesised"] if "passes" not in main else None,
+        "genus": main["passes"]["genus"] if "passes" in main else main["genus"],
+        "rig_profile": options.rig_profile,
         "methods": {m: r for m, r in reports.items()},
         "comparison": [method_row(m, r) for m, r in reports.items()],
     }
     if not options.true_calibration:
         twin = main.get("accuracy_true_calibration", {})   # not reconstructed by a quick demo
         report["accuracy_true_calibration"] = twin or None
-        report["calibration"] = calibration_report(calibration, true_calibration, main["accuracy"], twin)
+        report["observed_true_calibration"] = main.get("observed_true_calibration")
+        report["calibration"] = calibration_report(calibration, true_calibration,
+                                                   main.get("observed") or main["accuracy"],
+                                                   main.get("observed_true_calibration") or twin)
     write_text_atomic(out / "report.json", json.dumps(report, indent=2, default=json_default))
     return report
+
+
+def honest_figures(result, truth, ground_truth: Path, recon) -> dict:
+    """The report's figures over what was observed, and apart what was synthesised, with the genus.
+
+    ``observed``: accuracy of the measured mesh and completeness of the observed true surface
+    (:func:`scanner.demo.evaluation.evaluate_observed`); ``synthesised``: areas and shares of
+    the mesh no measurement supports (:mod:`scanner.fusion.support`); ``genus``: of the mesh and
+    of the truth.
+    """
+    rim = max(recon.max_rim_height_m, 6 * recon.voxel_m)
+    support = mesh_support(result.vertices, result.triangles, measured_points(result.scans),
+                           radius_m=2.0 * recon.voxel_m, closure_height_m=rim)
+    out = {"synthesised": support.summary(),
+           "genus": {"mesh": genus(result.vertices, result.triangles), "truth": genus(truth.vertices, truth.triangles)}}
+    observed = observed_fraction(ground_truth, len(truth.triangles))
+    if observed is not None:
+        out["observed"] = evaluate_observed(result.vertices, result.triangles, support.measured, truth.vertices,
+                                            truth.triangles, observed).to_dict()
+    return out
 
 
 def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration: RigCalibration,
@@ -341,6 +379,7 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
     samples = {"samples": QUICK_EVALUATION_SAMPLES} if options.quick else {}
     with task("evaluation", f"accuracy against the ground truth ({method})", enabled=options.progress):
         accuracy = evaluate_mesh(result.vertices, result.triangles, truth.vertices, truth.triangles, **samples)
+        honest = honest_figures(result, truth, folder / "ground_truth", recon)
     timings["evaluation"] = time.perf_counter() - t
     colour = None
     if result.colours is not None:
@@ -359,7 +398,7 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
                        for k, v in result.stage_s_per_view.items() if v},
         "points": {"per_scan": [s.count for s in result.scans], "total": int(sum(s.count for s in result.scans))},
         "registration": registration_report(session, result, calibration, true_calibration),
-        "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(),
+        "mesh": result.mesh_stats.to_dict(), "accuracy": accuracy.to_dict(), **honest,
         "colour": None if colour is None else colour.to_dict(),
     }
     twin_dir = folder / "true_calibration"
@@ -373,6 +412,9 @@ def _scan_and_evaluate(out: Path, options: DemoOptions, method: str, calibration
                                        calibration=true_calibration, work_dir=twin_dir)
             report["accuracy_true_calibration"] = evaluate_mesh(twin.vertices, twin.triangles, truth.vertices,
                                                                 truth.triangles).to_dict()
+            twin_honest = honest_figures(twin, truth, folder / "ground_truth", recon)
+            if "observed" in twin_honest:
+                report["observed_true_calibration"] = twin_honest["observed"]
         timings["reconstruct_true_calibration"] = time.perf_counter() - t
     if options.passes > 1:
         t = time.perf_counter()

@@ -5,7 +5,9 @@ A projector shows a new image some time after :meth:`Projector.show` returns
 before that. The measurement alternates full white and full black frames and
 captures ``max_frames`` consecutive camera frames after each change; the
 latency of one change is the index of the first captured frame from which
-the image stays at its new level (within 10 % of the contrast). Frame 0 is
+the image stays at its new level (within 10 % of the contrast, in every one of eight bands of
+rows of the lit pixels: a rolling shutter shows a change in the lower rows a frame before the
+upper ones, and a scan needs every row settled). Frame 0 is
 the first frame captured after ``show()`` returned, so a latency of 0 means
 the very next frame is usable: the value is the number of frames capture must
 discard after each pattern (``settle_frames``).
@@ -13,7 +15,8 @@ discard after each pattern (``settle_frames``).
 Only the pixels the projector lights are looked at: a first white/black pair
 finds them (those brightening by at least half the 99th percentile of the
 change), so a projector covering part of the image still measures cleanly.
-The result is the median over all changes, rounded up; the spread is kept
+The result is the largest latency over all changes (a projector's latency jitters, and a frame
+too few corrupts whole views while one too many only costs a frame of time); the spread is kept
 as a quality figure. Hand-written because it is a few lines of statistics on
 image means, tied to the device interfaces.
 
@@ -32,7 +35,6 @@ mix of two patterns: that is an error saying what to do.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +56,7 @@ class LatencyResult:
     Attributes
     ----------
     frames : int
-        Camera frames to discard after showing a pattern (median over changes, rounded up).
+        Camera frames to discard after showing a pattern (the most any change needed).
     per_change_frames : tuple of int
         The latency of each white/black change, in the order measured.
     contrast : float
@@ -130,6 +132,14 @@ def _halves(lit: np.ndarray, upper_lit: np.ndarray, dark: np.ndarray, p99: float
     return [upper, lower]
 
 
+def _row_bands(lit: np.ndarray, count: int = 8) -> list[np.ndarray]:
+    """Index arrays into ``image[lit]`` splitting the lit pixels into ``count`` bands of rows (equal counts)."""
+    rows = np.nonzero(lit)[0]                      # row of each lit pixel, in the order image[lit] gives
+    edges = np.quantile(rows, np.linspace(0, 1, count + 1))
+    band = np.clip(np.searchsorted(edges, rows, side="right") - 1, 0, count - 1)
+    return [np.flatnonzero(band == b) for b in range(count) if np.any(band == b)]
+
+
 def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, max_frames: int = 8,
                     min_contrast_fraction: float = 0.03, check_tearing: bool = True) -> LatencyResult:
     """Measure the camera frames between ``projector.show()`` and seeing the new image.
@@ -175,23 +185,27 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
                            f"projector's light (white and black frames differ by only {p99:.1f} grey "
                            f"levels), check the projector is on and the exposure is not saturated")
     lit = change > 0.5 * p99
-    parts = _halves(lit, upper_lit, dark[-1], p99) if check_tearing else None
-    regions = parts if parts is not None else [lit]
+    bands = _row_bands(lit)                 # settling is judged on the worst band of rows (rolling shutters)
+    parts = _halves(lit, upper_lit, dark[-1], p99) if check_tearing else None   # tearing: the projector's halves
 
     per_change: list[int] = []
     torn: list[np.ndarray] = []             # per change: the torn frames' indices
     contrasts = []
-    finals = {"white": np.array([g[r].mean() for r in regions for g in bright[-1:]])}
+    part_finals = {} if parts is None else {"white": np.array([bright[-1][r].mean() for r in parts])}
     for _ in range(cycles):
-        levels = {}
+        levels, finals = {}, {}
         for name, image in (("black", black), ("white", white)):     # the warm-up ended on white
             projector.show(image)
             grey, _, _ = _burst(camera, max_frames)
-            levels[name] = np.array([[g[r].mean() for r in regions] for g in grey])     # frames x parts
-            previous = finals.get("white" if name == "black" else "black")
-            finals[name] = np.median(levels[name][-2:], axis=0)
-            levels[name + "_old"] = previous
-        contrast = float(np.min(finals["white"] - finals["black"]))
+            band_levels = np.array([[g[lit][band].mean() for band in bands] for g in grey])   # (frames, bands)
+            band_final = band_levels[-2:].mean(axis=0)
+            finals[name] = float(np.mean(band_final))
+            finals[name + "_levels"] = np.abs(band_levels - band_final).max(axis=1)   # the worst band of each frame
+            if parts is not None:
+                levels[name] = np.array([[g[r].mean() for r in parts] for g in grey])     # (frames, halves)
+                levels[name + "_old"] = part_finals.get("white" if name == "black" else "black")
+                part_finals[name] = np.median(levels[name][-2:], axis=0)
+        contrast = finals["white"] - finals["black"]
         if contrast < 0.5 * p99:
             raise ScannerError(f"the projected white/black contrast dropped to {contrast:.1f} grey levels "
                                f"(from {p99:.1f}) during the measurement; keep the scene and lighting still "
@@ -199,16 +213,16 @@ def measure_latency(camera: Camera, projector: Projector, *, cycles: int = 3, ma
         contrasts.append(contrast)
         tolerance = _SETTLED_FRACTION * contrast
         for name in ("black", "white"):
-            k = _settled_index(levels[name], finals[name], tolerance)
+            k = _settled_index(finals[name + "_levels"], 0.0, tolerance)
             if k > max_frames - 3:
                 raise ScannerError(f"the image did not settle within {max_frames} frames after a change "
                                    f"to {name}; raise max_frames (the projector or camera is slower)")
             per_change.append(k)
-            old = levels[name + "_old"]
-            torn.append(_torn(levels[name], old, finals[name], tolerance) if parts is not None and old is not None
+            old = levels.get(name + "_old")
+            torn.append(_torn(levels[name], old, part_finals[name], tolerance) if parts is not None and old is not None
                         else np.array([], int))
     projector.blank()
-    frames = math.ceil(float(np.median(per_change)))
+    frames = int(max(per_change))
     steps = np.diff(np.asarray(stamps, dtype=float))
     period = float(np.median(steps)) if steps.size and np.median(steps) > 0 else None
     vsync = getattr(projector, "vsync", None)

@@ -310,7 +310,8 @@ def calibrate_folder(folder: Path, *, options: CalibrationSessionOptions,
         if projector_size is None:
             bar.advance(step="turntable axis")
             axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, cam.camera,
-                                              board_thickness_m=options.board_thickness_m)
+                                              board_thickness_m=options.board_thickness_m,
+                                              board_points=cam.board_points)
             bar.advance(step="done")
             return RigCalibration(camera=cam.camera, camera_from_base=axis.camera_from_base, source="estimated",
                                   quality={"camera": cam.quality(), "turntable": axis.quality(),
@@ -323,7 +324,8 @@ def calibrate_folder(folder: Path, *, options: CalibrationSessionOptions,
         response, camera_gamma = fit_response_from_folder(folder / "response")
         bar.advance(step="turntable axis")
         axis = fit_turntable_from_folders(folder / "turntable", folder / "platform", board, proj.camera,
-                                          board_thickness_m=options.board_thickness_m)
+                                          board_thickness_m=options.board_thickness_m,
+                                          board_points=cam.board_points)
         log.info("turntable: residual %.3f mm rms", axis.residual_rms_mm)
         bar.advance(step="done")
     camera_quality = cam.quality()

@@ -56,6 +56,8 @@ def views():
 
 
 def equal(a, b):
+    if not isinstance(a, np.ndarray):           # e.g. a decoding's stripe width
+        return a == b
     return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
 
 

@@ -22,7 +22,7 @@ EVENTS: list = []
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, keep_frames="all")
+    options = DemoOptions(out_dir=out, views=8, camera_width=320, seed=3, keep_frames="all")   # realistic rig
     with subscribed(types.SimpleNamespace(handle=EVENTS.append)):
         report = run_demo(options)
     return out, options, report
@@ -32,19 +32,28 @@ def test_demo_writes_a_metric_watertight_mesh(demo_run):
     out, _, report = demo_run
     mesh = read_ply(out / "mesh.ply")
     assert len(mesh.triangles) > 1000 and mesh.normals is not None
-    assert report["mesh"]["watertight"]
+    assert report["mesh"]["watertight"] and report["rig_profile"] == "realistic"
     assert any("units: metres" in c for c in mesh.comments)
-    acc = report["accuracy"]
-    # A 320-pixel camera is coarse, but the surface must still be close to the truth.
-    assert acc["relative_to_diagonal"]["accuracy_median"] < 0.003
-    assert acc["completeness"] > 0.6 and acc["f_score"] > 0.6
+    # Pinned within 2x of what this configuration measures (the README's figures are at 1280 pixels):
+    # over the observed surface 0.187% of the diagonal and 79% complete, 6.1% of the mesh synthesised.
+    seen = report["observed"]
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00187
+    assert seen["completeness"] > 0.7 and seen["f_score"] > 0.6
+    assert 0.8 < seen["observed_share"] < 0.95           # the bottom and the undersides are never seen
+    synth = report["synthesised"]
+    assert 0.03 < synth["synthesised_share"] < 0.12 and synth["platform_closure_share"] > 0.5 * synth["synthesised_share"]
+    assert report["genus"]["truth"] == 0 and report["genus"]["mesh"] is not None
+    assert report["accuracy"]["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00166     # whole mesh: 0.166%
     for name in ("valid", "depth", "mesh"):
         assert (out / "scan_gray" / "previews" / f"{name}.png").stat().st_size > 0
     assert report["points"]["total"] > 0 and set(report["timings_s"]) >= {"calibration", "gray_capture",
                                                                           "gray_reconstruct"}
-    # The scan used the estimated calibration; the true one only reconstructs the same frames again.
+    # The scan used the estimated calibration; the true one only reconstructs the same frames again
+    # (measured ratio 1.03 here; the printed board was measured, the projector's latency too).
     assert report["calibration_source"] == "estimated"
     assert report["calibration"]["accuracy_median_ratio"] < 1.5
+    quality = report["calibration"]["quality"]
+    assert quality["projector_latency"]["frames"] == 1 and quality["board"] != "checkerboard:9x7:0.025"
     assert (out / "scan_gray" / "true_calibration" / "mesh.ply").exists()
     # The session is an ordinary one: 'scanner reconstruct' reprocesses it offline.
     assert json.loads((out / "scan_gray" / "session.json").read_text())["method"] == "gray"
@@ -107,7 +116,8 @@ def test_resume_with_other_settings_is_refused(demo_run):
 
 
 def test_incomplete_station_is_captured_again(tmp_path):
-    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False, true_calibration=True)
+    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=160, progress=False, true_calibration=True,
+                          rig_profile="ideal")
     run_demo(options)
     station = tmp_path / "scan_gray" / "frames" / "station_001"
     (station / "station.json").unlink()          # as if the process died before the station was complete
@@ -120,7 +130,7 @@ def test_incomplete_station_is_captured_again(tmp_path):
 
 def test_methods_compared_on_the_same_rig(tmp_path):
     report = run_demo(DemoOptions(out_dir=tmp_path, views=4, camera_width=200, progress=False,
-                                  methods=("gray", "phase"), true_calibration=True))
+                                  methods=("gray", "phase"), true_calibration=True, rig_profile="ideal"))
     rows = {row["method"]: row for row in report["comparison"]}
     assert set(rows) == {"gray", "phase"} and rows["gray"]["frames_per_view"] == 42
     for row in rows.values():
@@ -131,3 +141,31 @@ def test_methods_compared_on_the_same_rig(tmp_path):
 def test_unknown_method_is_refused(tmp_path):
     with pytest.raises(ScannerError, match="unknown method"):
         run_demo(DemoOptions(out_dir=tmp_path, methods=("moire",), progress=False))
+
+
+def test_the_projector_methods_on_the_harsh_rig_give_a_mesh_or_say_what_defeated_them(tmp_path):
+    # (Every method, estimated calibration included: benchmarks/realism.py.)
+    methods = ("gray", "phase", "colour")
+    options = DemoOptions(out_dir=tmp_path, views=3, camera_width=96, progress=False, methods=methods,
+                          true_calibration=True, rig_profile="harsh")
+    try:
+        report = run_demo(options)
+    except ScannerError as e:            # a clear stop is an answer; any other exception fails the test
+        assert str(e) and "\n" not in str(e)
+        return
+    assert report["rig_profile"] == "harsh"
+    assert all(report["methods"][m]["mesh"]["triangles"] > 0 for m in methods)
+
+
+def test_a_camera_with_1_5_px_of_blur_scans(tmp_path):
+    # (That it calibrates, every view kept: tests/calibration/test_soft_lenses.py.) At 320 pixels
+    # 1.5 px of blur averages out the Gray code's two finest bits; the decoder leaves them out
+    # instead of invalidating the pixels (it kept ~600 points a view, 0.4% of the diagonal, 3%
+    # complete). Measured here: 20.8k points, 0.240% of the diagonal, 74.7% of the observed surface
+    # (at 0.5 px: 21.8k, 0.175%, 79.9%).
+    report = run_demo(DemoOptions(out_dir=tmp_path, views=4, camera_width=320, seed=1, progress=False,
+                                  true_calibration=True, rig_options={"camera_blur_px": 1.5}))
+    seen = report["observed"]
+    assert report["points"]["total"] > 0.5 * 20757 and report["mesh"]["triangles"] > 1000
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.0024
+    assert seen["completeness"] > 0.6
