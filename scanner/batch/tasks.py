@@ -34,6 +34,7 @@ from scanner.batch.plan import EVALUATION, GROUND_TRUTH, RECORD, SESSION_FILES, 
 from scanner.batch.storage import Staging, staged, work_folder
 from scanner.sessions.folder import Session
 from scanner.sessions.reconstruct import StationScans, reconstruct_from_scans, reconstruct_stations
+from scanner.threads import use_one_thread
 
 
 @dataclass
@@ -76,6 +77,7 @@ class EvaluationDone:
 
 @contextlib.contextmanager
 def _timed() -> Iterator[TaskTiming]:
+    use_one_thread()        # one task per worker thread: the kernels' own pools would oversubscribe the cores
     timing = TaskTiming(started=time.time(), worker=f"{socket.gethostname()}:{os.getpid()}")
     wall, cpu = time.perf_counter(), time.process_time()
     yield timing

@@ -36,7 +36,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -46,6 +45,7 @@ import numpy as np
 from calibration.errors import ScannerError
 from scanner.decoding.gray_kernel import decode_axis_rows, prepare_rows
 from scanner.decoding.robust import mixed_pixel_mask
+from scanner.threads import kernel_threads
 
 log = logging.getLogger(__name__)
 
@@ -352,8 +352,8 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         _decode_rows(stack, white, black, axes, options, scale, res, rows, xor, luts)
 
     starts = range(0, h, _STRIP_ROWS)
-    if len(starts) > 1 and _WORKERS > 1:
-        with ThreadPoolExecutor(_WORKERS) as pool:
+    if len(starts) > 1 and kernel_threads() > 1:
+        with ThreadPoolExecutor(kernel_threads()) as pool:
             list(pool.map(strip, starts))
     else:
         for r0 in starts:
@@ -369,7 +369,6 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
 # Strips of rows keep every intermediate image in the CPU cache; the OpenCV calls and the
 # compiled kernel release the GIL, so strips run in parallel threads.
 _STRIP_ROWS = 128
-_WORKERS = min(2, os.cpu_count() or 1)
 # A pixel whose darker reading of some bit's pattern/inverse pair lies more than this
 # fraction of the modulation above black gets light that does not follow the pattern.
 _OFF_TOLERANCE = 0.85

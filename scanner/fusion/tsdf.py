@@ -45,7 +45,6 @@ colour, and ``rgb / share`` the weighted mean colour of those views alone
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -57,12 +56,12 @@ from scanner.fusion.meshing import canonical_order
 from scanner.fusion.tsdf_kernel import integrate_blocks, mark_blocks, usable_cells
 from scanner.geometry.projection import projection_constants
 from scanner.geometry.range_scan import RangeScan
+from scanner.threads import kernel_threads
 
 _BLOCK_RESOLUTION = 8  # voxels per block edge (Open3D's usual value)
 _DENSE_GRID_LIMIT = 50_000_000  # cells; above this the block set is found by np.unique
 _NO_COLOUR = np.zeros((1, 1, 0), np.float32)
 _NO_COLOUR_ATTR = np.zeros((1, 0), np.float32)
-_WORKERS = min(2, os.cpu_count() or 1)
 
 
 class TsdfVolume:
@@ -194,8 +193,8 @@ class TsdfVolume:
                 colours, colour_attr)
         # Blocks are independent: two threads take half each (the kernel releases the GIL).
         half = (len(keys) + 1) // 2
-        if _WORKERS > 1 and len(keys) > 64:
-            with ThreadPoolExecutor(_WORKERS) as pool:
+        if kernel_threads() > 1 and len(keys) > 64:
+            with ThreadPoolExecutor(kernel_threads()) as pool:
                 parts = list(pool.map(lambda r: integrate_blocks(keys, buffers, r[0], r[1], *args),
                                       [(0, half), (half, len(keys))]))
         else:

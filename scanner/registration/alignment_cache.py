@@ -20,7 +20,6 @@ other scans or options is recomputed, not trusted.
 from __future__ import annotations
 
 import hashlib
-import os
 import threading
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -30,8 +29,7 @@ import open3d as o3d
 
 from scanner.geometry.range_scan import RangeScan
 from scanner.registration.pairwise_icp import PairwiseAlignment, align_pair, downsample_scan
-
-_WORKERS = min(2, os.cpu_count() or 1)
+from scanner.threads import kernel_threads
 
 
 def _fingerprint(scan: RangeScan) -> str:
@@ -92,8 +90,8 @@ class AlignmentCache:
                 self._pairs[(s, t)] = (settings, a)
             return (s, t), a
 
-        if len(todo) > 1 and _WORKERS > 1:
-            with ThreadPoolExecutor(_WORKERS) as pool:
+        if len(todo) > 1 and kernel_threads() > 1:
+            with ThreadPoolExecutor(kernel_threads()) as pool:
                 out.update(pool.map(run, todo))
         else:
             out.update(map(run, todo))

@@ -24,12 +24,14 @@ image means, tied to the device interfaces.
 of a refresh shows, for one refresh, the top of the new pattern over the bottom
 of the old one. So the lit pixels are split into the two halves of the
 projector's image (a frame lighting the top half finds them), each half is
-followed on its own, and a frame counts as settled only when both halves are.
-A frame in which one half shows the new level while the other still shows the
-old one is *torn*. Torn frames while a change settles are only counted
-(``torn_frames``; the window's ``vsync`` is recorded beside them); a torn frame
-at or after the number of frames capture discards means capture would store a
-mix of two patterns: that is an error saying what to do.
+followed on its own. A frame in which one half shows the new level while the
+other still shows the old one is *torn*. Torn frames while a change settles are
+counted (``torn_frames``; the window's ``vsync`` is recorded beside them). A
+torn frame is never settled (settling is judged on every band of rows), and the
+latency is the largest over the changes, so capture discards every torn frame
+seen here; should one still fall at or after the frames capture discards (the
+bands and the halves disagree), capture would store a mix of two patterns, and
+that is an error saying what to do.
 """
 
 from __future__ import annotations

@@ -162,9 +162,11 @@ def test_a_whole_pattern_has_no_torn_frames():
     assert result.frames == 1 and result.torn_frames == 0 and result.vsync is True
 
 
-def test_a_torn_frame_that_capture_would_keep_is_an_error():
-    """One change comes a frame late: the median latency keeps its torn frame, so the check refuses."""
+def test_a_change_that_comes_late_with_a_torn_frame_is_covered_by_the_latency():
+    """One change comes a frame late and is torn on the way: the latency is the largest over the
+    changes (not their median), so capture discards that torn frame too; the torn frames are counted."""
     screen = Screen(delay=0, tear=True, jitter=(6,))
-    with ScreenCamera(screen) as cam, ScreenProjector(screen) as proj, \
-            pytest.raises(ScannerError, match=r"shows patterns torn: 1 frame.*vsync off.*settle_frames = 3"):
-        measure_latency(cam, proj, cycles=2, max_frames=6)
+    with ScreenCamera(screen) as cam, ScreenProjector(screen) as proj:
+        result = measure_latency(cam, proj, cycles=2, max_frames=6)
+    assert result.per_change_frames == (1, 1, 2, 1) and result.frames == 2
+    assert result.torn_frames == 4 and result.vsync is False
