@@ -10,7 +10,9 @@ comparison: ``scanner stereo LEFT RIGHT --max-disp N --out X.pfm`` run as whole 
 default method and for ``--method sgbm`` (whose defaults are the tuned StereoSGBM parameters),
 alternating, after one warm-up each: the median wall times and their ratio, and the ratio of the
 bad-2.0 figures. ``sgbm+fill`` shows StereoSGBM's map with our hole filling, to separate what
-filling contributes. Tuning data: synthetic pairs and Tsukuba only (``stereo_data.TUNING``);
+filling contributes; ``sgm-plain`` is the default without its plane refinement (``planes=False``).
+Tuning data: synthetic pairs (among them the piecewise-planar scenes of
+``tests/scanner/stereo/planar_scenes.py``) and Tsukuba only (``stereo_data.TUNING``);
 Venus and Teddy are never used for tuning. The last line is JSON.
 """
 
@@ -30,14 +32,14 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
-from stereo_data import MIDDLEBURY, ROOT, TUNING, middlebury, score, synthetic
+from stereo_data import MIDDLEBURY, PLANAR_SEEDS, ROOT, TUNING, middlebury, planar, score, synthetic
 
 from scanner.stereo import make_options, match, matcher_names, refine
 from scanner.stereo.sgbm import SGBMOptions
 from scanner.stereo.sgm import SGMOptions
 
-#: The default matcher without the weighted median of the filled pixels (the default before it).
-PLAIN = SGMOptions(wm_radius=0)
+#: The default matcher without its slanted-plane refinement of the filled pixels (the default before it).
+PLAIN = SGMOptions(planes=False)
 
 
 def log(*a):
@@ -45,7 +47,8 @@ def log(*a):
 
 
 def tuning_pairs():
-    return [synthetic(s) for s in (1, 2, 3)] + [middlebury(n) for n in TUNING]
+    return ([planar(s) for s in PLANAR_SEEDS] + [synthetic(s) for s in (1, 2, 3)]
+            + [middlebury(n) for n in TUNING])
 
 
 def _mean_bad2(method, options, pairs):
@@ -145,7 +148,7 @@ def benchmark(pair_names, runs, skip, whole_only=False):
             if r.filled.any():
                 rows[method]["matched_before_filling"] = float(np.mean(r.matched[pair.truth > 0]))
             log(f"  {method:9s} {rows[method]}")
-            if method == "sgm":       # the default before the weighted median of the filled pixels
+            if method == "sgm":       # the default before the plane refinement of the filled pixels
                 r, t = _timed(functools.partial(match, pair.left, pair.right, method=method, max_disp=pair.max_disp,
                                                 options=PLAIN), runs)
                 rows["sgm-plain"] = {**score(r.disparity, pair.truth), "time_s": t}
@@ -159,7 +162,7 @@ def benchmark(pair_names, runs, skip, whole_only=False):
             ours, plain, theirs = [], [], []
             for _ in range(runs):            # alternate, so all see the same machine load
                 ours += _process(pair, "sgm", 1, tmp)
-                plain += _process(pair, "sgm", 1, tmp, ("--option", "wm_radius=0"))
+                plain += _process(pair, "sgm", 1, tmp, ("--option", "planes=false"))
                 theirs += _process(pair, "sgbm", 1, tmp)
         whole = {}
         for key, runs_ in (("sgm", ours), ("sgm_plain", plain), ("sgbm", theirs)):

@@ -1,4 +1,5 @@
-"""The stereo benchmark's data: the Middlebury pairs in ../shared/data/stereo and the synthetic tuning pairs."""
+"""The stereo benchmark's data: the Middlebury pairs in ../shared/data/stereo and the synthetic tuning pairs
+(layered scenes, and the piecewise-planar ones)."""
 
 from __future__ import annotations
 
@@ -61,6 +62,19 @@ def synthetic(seed: int) -> Pair:
                             contrast=float(rng.uniform(0.3, 1.0)), **kind))
     p = render_pair(layers, (h, w), seed=seed, noise=2.0, gain_right=float(rng.uniform(0.85, 1.1)))
     return Pair(f"synthetic{seed}", p.left, p.right, np.where(p.disparity > 0, p.disparity, 0).astype(np.float32), 48)
+
+
+def planar(seed: int) -> Pair:
+    """A random piecewise-planar colour scene: slanted, often weakly textured planes with occlusions
+    (:mod:`tests.scanner.stereo.planar_scenes`), the tuning data's stand-in for scenes like Teddy."""
+    from tests.scanner.stereo.planar_scenes import scene
+
+    s = scene(seed)
+    return Pair(f"planar{seed}", s.left, s.right, s.disparity, s.max_disp)
+
+
+#: Seeds of the piecewise-planar tuning scenes.
+PLANAR_SEEDS = tuple(range(1, 17))
 
 
 def score(disparity: np.ndarray, truth: np.ndarray) -> dict:

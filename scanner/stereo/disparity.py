@@ -36,6 +36,9 @@ class DisparityMap:
         matched; they have a disparity but low confidence, and range scans leave them out.
     timings_s : dict
         Seconds per stage of the matcher.
+    occluded : (H, W) bool or None
+        Of the filled pixels, those the left-right check classed as occluded (seen in the left
+        view only), filled from the background; None when the matcher does not tell.
     """
 
     disparity: np.ndarray
@@ -44,6 +47,7 @@ class DisparityMap:
     max_disp: int
     filled: np.ndarray | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
+    occluded: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.disparity = np.asarray(self.disparity, dtype=np.float32)

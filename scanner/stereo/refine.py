@@ -226,7 +226,8 @@ def finish(cost: np.ndarray, *, min_disp: int, max_disp: int, subpixel: str = "p
     if fill:
         disp, filled = fill_holes(disp, why)
     timings["refine"] = time.perf_counter() - t
-    return DisparityMap(disp, confidence, min_disp, max_disp, filled, timings)
+    return DisparityMap(disp, confidence, min_disp, max_disp, filled, timings,
+                        occluded=filled & (why == OCCLUDED))
 
 
 def weighted_median_fill(disp: np.ndarray, filled: np.ndarray, guide: np.ndarray, *, radius: int = 9,

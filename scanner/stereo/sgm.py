@@ -13,10 +13,12 @@ and a left-right check rejects occlusions and mismatches; small disconnected
 speckles are removed; a per-pixel confidence comes from the distinctiveness of
 the minimum; then holes are filled (occlusions with the background, mismatches
 with their neighbours' median), marked ``filled``, with confidence 0, and
-re-estimated as the colour-weighted median of their neighbourhood (Rhemann et
-al. 2011, Hosni et al. 2013), which puts the filled disparities' edges on the
-image's colour edges. The left image's colour guides it when the pair is given
-in colour.
+re-estimated: first by the robust plane of their colour region where one fits
+the region's matches (:mod:`scanner.stereo.planes`; the fill is fronto-parallel,
+many surfaces are slanted), the rest as the colour-weighted median of their
+neighbourhood (Rhemann et al. 2011, Hosni et al. 2013), which puts the filled
+disparities' edges on the image's colour edges. The left image's colour guides
+both when the pair is given in colour.
 
 The aggregation is a sequential recurrence along each path, but every pixel of
 a path *front* (a whole image row for the six paths with a vertical
@@ -37,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.errors import ScannerError
-from scanner.stereo import refine
+from scanner.stereo import planes, refine
 from scanner.stereo.costs import cost_volume
 from scanner.stereo.disparity import DisparityMap, check_pair, check_range
 
@@ -83,6 +85,14 @@ class SGMOptions:
         distance (``wm_space`` pixels) to the filled pixel (:func:`scanner.stereo.refine.weighted_median_fill`);
         ``wm_radius`` 0 keeps the plain background / median fill. Chosen on the tuning data
         (mean bad-2.0 2.65% -> 2.50%, Tsukuba 3.63% -> 2.93%), the values those papers use.
+    planes : bool
+        Before the weighted median, replace the filled pixels by the robust plane of their colour
+        region where that plane is trustworthy (:mod:`scanner.stereo.planes`); the weighted median
+        then re-estimates the filled pixels no plane took. Needs ``fill``.
+    plane_cell_px, plane_merge_colour, plane_min_inliers, plane_min_inlier_share, plane_inlier_px, plane_occlusion_slack_px
+        :class:`scanner.stereo.planes.PlaneOptions` (without the ``plane_`` prefix). Chosen on the tuning
+        data with the piecewise-planar scenes (``benchmarks/stereo_data.py``): mean bad-2.0 of 16 planar
+        scenes 11.05% -> 6.48%, three older synthetic pairs 2.35% -> 2.18%, Tsukuba 2.93% -> 2.90%.
     """
 
     cost: str = "census+grad"
@@ -103,6 +113,13 @@ class SGMOptions:
     wm_step: int = 3
     wm_sigma: float = 25.0
     wm_space: float = 9.0
+    planes: bool = True
+    plane_cell_px: int = 14
+    plane_merge_colour: float = 14.0
+    plane_min_inliers: int = 60
+    plane_min_inlier_share: float = 0.4
+    plane_inlier_px: float = 2.0
+    plane_occlusion_slack_px: float = 1.0
 
     def __post_init__(self) -> None:
         if self.directions not in (8, 16):
@@ -300,9 +317,21 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
                          lr_max_diff=options.lr_max_diff, uniqueness=options.uniqueness,
                          speckle_size=options.speckle_size, speckle_diff=options.speckle_diff,
                          fill=options.fill, median=options.median, timings=timings)
+    todo = result.filled
+    if options.planes and options.fill and result.filled.any():
+        t = time.perf_counter()
+        result.disparity, replaced = planes.refine_with_planes(
+            result.disparity, result.filled, guide, min_disp=min_disp, max_disp=max_disp, occluded=result.occluded,
+            options=planes.PlaneOptions(cell_px=options.plane_cell_px, merge_colour=options.plane_merge_colour,
+                                        min_inliers=options.plane_min_inliers,
+                                        min_inlier_share=options.plane_min_inlier_share,
+                                        inlier_px=options.plane_inlier_px,
+                                        occlusion_slack_px=options.plane_occlusion_slack_px))
+        todo = result.filled & ~replaced
+        timings["planes"] = time.perf_counter() - t
     if options.wm_radius > 0 and options.fill:
         t = time.perf_counter()
-        result.disparity = refine.weighted_median_fill(result.disparity, result.filled, guide,
+        result.disparity = refine.weighted_median_fill(result.disparity, todo, guide,
                                                        radius=options.wm_radius, step=options.wm_step,
                                                        sigma_colour=options.wm_sigma, sigma_space=options.wm_space)
         timings["weighted_median"] = time.perf_counter() - t

@@ -56,8 +56,8 @@ class StereoViewProducts:
 
 def scan_options(matcher: str) -> dict:
     """Matcher options for range scans, which leave the filled pixels out: SGM skips re-estimating them
-    (its weighted median; the scans are the same, in less time)."""
-    return {"wm_radius": 0} if matcher == "sgm" else {}
+    (its plane refinement and weighted median; the scans are the same, in less time)."""
+    return {"wm_radius": 0, "planes": False} if matcher == "sgm" else {}
 
 
 def search_range(left: np.ndarray, right: np.ndarray, lo: int, hi: int, *, margin_px: int) -> tuple[int, int]:
