@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/stereo.py [--pairs venus,teddy] [--runs 5] [--skip graphcut]
     .venv/bin/python benchmarks/stereo.py --tune        # the grid searches behind the defaults
+    .venv/bin/python benchmarks/stereo.py --tune-planes # the sweeps behind the plane-refinement defaults
 
 Per pair and method: bad-1.0 and bad-2.0 (share of pixels with known truth whose disparity is
 wrong by more than 1 or 2 px, unmatched pixels counted as bad), the average error of the matched
@@ -107,6 +108,31 @@ def tune_sgm(pairs):
     return best, best_opts
 
 
+def tune_planes(pairs):
+    """One option at a time around the defaults: the sweeps behind the ``plane_*`` defaults of SGMOptions.
+
+    Per setting, the mean bad-2.0 of the planar scenes, of the older synthetic pairs and of Tsukuba
+    (a setting must not make Tsukuba worse than ``planes=False``), and the mean over all tuning pairs.
+    """
+    groups = {"planar": [p for p in pairs if p.name.startswith("planar")],
+              "synthetic": [p for p in pairs if p.name.startswith("synthetic")],
+              "tsukuba": [p for p in pairs if p.name == "tsukuba"]}
+    grid = {"planes": [False], "plane_cell_px": [10, 12, 16], "plane_merge_colour": [0.0, 11.0, 17.0],
+            "plane_min_inliers": [30, 100], "plane_min_inlier_share": [0.3, 0.5, 0.6],
+            "plane_inlier_px": [1.0, 1.5, 3.0], "plane_occlusion_slack_px": [-1.0, 0.0, 3.0, 100.0]}
+    rows = []
+    for key, values in [("default", [None])] + list(grid.items()):
+        for v in values:
+            opts = SGMOptions() if v is None else replace(SGMOptions(), **{key: v})
+            per = {g: [score(match(p.left, p.right, method="sgm", max_disp=p.max_disp, options=opts).disparity,
+                             p.truth)["bad2"] for p in ps] for g, ps in groups.items()}
+            row = {"setting": key if v is None else f"{key}={v}", **{g: float(np.mean(b)) for g, b in per.items() if b},
+                   "all": float(np.mean(sum(per.values(), [])))}
+            log(f"planes sweep {row}")
+            rows.append(row)
+    return rows
+
+
 def _timed(fn, runs):
     out, times = None, []
     for _ in range(runs):
@@ -185,10 +211,14 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--skip", default="", help="methods to leave out, e.g. graphcut")
     ap.add_argument("--tune", action="store_true", help="run the grid searches on the tuning data instead")
+    ap.add_argument("--tune-planes", action="store_true", help="sweep the plane-refinement options on the tuning "
+                    "data instead, one at a time around the defaults")
     ap.add_argument("--whole-only", action="store_true", help="only the default, sgm-plain and sgbm, then the "
                     "whole-process comparison")
     args = ap.parse_args()
-    if args.tune:
+    if args.tune_planes:
+        out = {"tuning_pairs": [p.name for p in tuning_pairs()], "planes_sweep": tune_planes(tuning_pairs())}
+    elif args.tune:
         pairs = tuning_pairs()
         b_sgm, o_sgm = tune_sgm(pairs)
         b_sgbm, o_sgbm = tune_sgbm(pairs)

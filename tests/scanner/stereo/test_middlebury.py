@@ -1,8 +1,8 @@
-"""The default matcher against tuned StereoSGBM on a real Middlebury pair it was never tuned on (Venus).
+"""The default matcher against tuned StereoSGBM on real Middlebury pairs it was never tuned on (Venus, Teddy).
 
-Figures from ``benchmarks/stereo.py`` (bad-2.0, unmatched pixels counted as bad): SGM 1.11% (1.29% without
-its weighted median of the filled pixels), StereoSGBM 2.04% (ratio 0.54). Teddy, the other untuned pair,
-gives 10.8% and 12.6% (ratio 0.85, short of the 0.8 asked): see the README.
+Figures from ``benchmarks/stereo.py`` (bad-2.0, unmatched pixels counted as bad): Venus SGM 1.00% (1.11%
+without its slanted-plane refinement of the filled pixels), StereoSGBM 2.04% (ratio 0.49); Teddy SGM 8.37%
+(10.80% without), StereoSGBM 12.64% (ratio 0.66): see the README.
 """
 
 import numpy as np
@@ -30,12 +30,13 @@ def _bad2(folder, scale: float, max_disp: int, method: str) -> float:
 @pytest.mark.skipif(not VENUS.is_dir(), reason="shared stereo data not present")
 def test_sgm_beats_tuned_sgbm_on_venus():
     ours, theirs = _bad2(VENUS, 8.0, 32, "sgm"), _bad2(VENUS, 8.0, 32, "sgbm")
-    assert ours < 0.022, ours                      # measured 0.0111
-    assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.54 x
+    assert ours < 0.015, ours                      # measured 0.0100
+    assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.49 x
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not TEDDY.is_dir(), reason="shared stereo data not present")
 def test_sgm_on_teddy_pins_the_readme_figure():
-    ours = _bad2(TEDDY, 4.0, 64, "sgm")
-    assert ours < 0.2, ours                        # measured 0.108; tuned StereoSGBM 0.126 (ratio 0.85, not 0.8)
+    ours, theirs = _bad2(TEDDY, 4.0, 64, "sgm"), _bad2(TEDDY, 4.0, 64, "sgbm")
+    assert ours < 0.095, ours                      # measured 0.0837 (0.108 without the plane refinement)
+    assert ours <= 0.8 * theirs, (ours, theirs)    # measured 0.66 x (tuned StereoSGBM 0.126)
