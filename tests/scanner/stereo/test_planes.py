@@ -66,3 +66,21 @@ def test_planes_help_sgm_on_weakly_textured_slanted_scenes():
             bad[planes].append(np.mean(~np.isfinite(d) | (np.abs(d - s.disparity) > 2.0)))
     assert np.mean(bad[True]) < 0.7 * np.mean(bad[False]), bad
     assert np.mean(bad[True]) < 0.15, bad
+
+
+def test_planar_scenes_truth_maps_left_onto_right():
+    import cv2
+
+    s = scene(4, (120, 160), max_disp=40)
+    h, w = s.disparity.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    warped = cv2.remap(s.right.astype(np.float32), xs - s.disparity, ys, cv2.INTER_LINEAR)
+    # Away from occlusions and depth edges, the left pixel's colour is where the truth says it is in the right view.
+    edges = cv2.dilate((cv2.Laplacian(s.disparity, cv2.CV_32F) ** 2 > 0.01).astype(np.uint8), np.ones((5, 5))) > 0
+    keep = ~s.occluded & ~edges & (xs - s.disparity > 2)
+    err = np.abs(warped - s.left.astype(np.float32)).mean(axis=2)[keep]
+    wrong = cv2.remap(s.right.astype(np.float32), xs - s.disparity - 3, ys, cv2.INTER_LINEAR)
+    err_wrong = np.abs(wrong - s.left.astype(np.float32)).mean(axis=2)[keep]
+    assert keep.mean() > 0.5
+    assert np.median(err) < 4.0 and np.median(err) < 0.5 * np.median(err_wrong), (np.median(err), np.median(err_wrong))
+    assert 0.02 < s.occluded.mean() < 0.4
