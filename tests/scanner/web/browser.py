@@ -41,7 +41,9 @@ class Page:
     def js(self, expression: str, arg=None):
         return self.page.evaluate(expression, arg)
 
-    def wait_for(self, expression: str, timeout_s: float = 30.0):
+    def wait_for(self, expression: str, timeout_s: float = 120.0):
+        # Generous: software WebGL in a headless Chromium on 2 busy cores took over 30 s to show a
+        # 1280-px demo's mesh when the suite ran beside other work; a wait only passes once it holds.
         return self.page.wait_for_function(expression, timeout=timeout_s * 1000)
 
     def wait_for_mesh(self) -> None:
