@@ -125,6 +125,10 @@ def test_a_board_seen_through_the_simulated_lens_calibrates_as_real_photographs_
     # worst view 2.0x the median. The simulated views are cleaner (no JPEG, no hand shake): within 4x.
     real = _statistics(real_checker[2])
     assert not real["dropped"] and real["rms"] / 4 < got["rms"] < real["rms"] and got["spread"] <= 2 * real["spread"]
+    # The README: on these photographs the residual field's systematic part is 2-3x what noise would
+    # leave, because the printed board is not flat (measured 0.047 px against 0.025 px: 1.9x).
+    field = real_checker[2].residual_field
+    assert 1.4 < field.systematic_rms_px / field.noise_rms_px < 4.0
 
 
 def test_the_board_shape_can_be_estimated_and_a_real_print_is_not_flat(real_checker):

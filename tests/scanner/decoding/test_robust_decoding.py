@@ -90,11 +90,17 @@ def baseline():
     return {m: _score(*_view(m))[0] for m in METHODS}
 
 
-def _check(method, baseline, **kwargs):
+def _check(method, baseline, *, min_kept=0.8, max_wrong=0.01, **kwargs):
     n, wrong = _score(*_view(method, **kwargs))
-    assert n >= 0.8 * baseline[method], f"kept {n} of the baseline's {baseline[method]} pixels"
-    assert wrong <= 0.01, f"{wrong:.2%} wrong decodes"
+    assert n >= min_kept * baseline[method], f"kept {n} of the baseline's {baseline[method]} pixels"
+    assert wrong <= max_wrong, f"{wrong:.2%} wrong decodes"
     return n, wrong
+
+
+#: The README's figure for room light, a dark object and a glossy lobe: "over 95% of their pixels with
+#: under 0.2% wrong", pinned within 2x (at most 10% lost, 0.4% wrong). Measured at 256 pixels: kept
+#: 99.0 / 99.6 / 95.6% (Gray), 99.1 / 99.6 / 95.6% (phase); wrong 0.07 / 0.07 / 0.11%, 0.06 / 0.11 / 0.09%.
+README_BOUNDS = {"min_kept": 0.90, "max_wrong": 0.004}
 
 
 def _renders_differently(**options) -> bool:
@@ -112,12 +118,12 @@ def _renders_differently(**options) -> bool:
 
 @pytest.mark.parametrize("method", METHODS)
 def test_ambient_light_30_percent(method, baseline):
-    _check(method, baseline, ambient=0.3)
+    _check(method, baseline, ambient=0.3, **README_BOUNDS)
 
 
 @pytest.mark.parametrize("method", METHODS)
 def test_dark_object(method, baseline):
-    _check(method, baseline, object_albedo=0.1)
+    _check(method, baseline, object_albedo=0.1, **README_BOUNDS)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -147,7 +153,7 @@ def test_saturated_pixels_are_rejected_and_recovered_by_a_short_exposure(method,
 def test_glossy_object(method, baseline):
     assert _renders_differently(object_specular=1.0)      # the effect under test is rendered
     # A strong, broad lobe: highlights saturate the camera over several per cent of the object.
-    _check(method, baseline, object_specular=2.0, object_shininess=20.0)
+    _check(method, baseline, object_specular=2.0, object_shininess=20.0, **README_BOUNDS)
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -70,3 +70,13 @@ def test_hdr_merge_keeps_the_most_confident_pixel():
     pick_b = vb & (~va | (cb > ca))
     assert np.array_equal(merged.valid, va | vb)
     assert np.array_equal(merged.points[..., 2][merged.valid], np.where(pick_b, 2.0, 1.0)[merged.valid])
+
+
+@pytest.mark.parametrize("name, frames", [("gray", 42), ("phase", 50), ("colour", 1), ("laser", 3)])
+def test_frames_per_stop_are_those_of_the_readmes_methods_table(name, frames):
+    # 42 (Gray code with inverses, columns and rows, white and black), 50 (8-step phase shifting and its
+    # complementary Gray code), 1 (one-shot colour stripes), 3 (two line lasers and the laser-off frame).
+    stops = 180 if name == "laser" else 16
+    size = None if name == "laser" else (1024, 768)
+    stations = get_method(name).stations(ScanPlan.evenly(stops), projector_size=size)
+    assert len(stations) == stops and {len(s.frames) for s in stations} == {frames}

@@ -30,6 +30,8 @@ def test_size_and_resolution(vase):
     assert v[:, 2].min() == 0.0
     assert 0.15 <= v[:, 2].max() <= 0.17
     assert 0.06 <= np.hypot(v[:, 0], v[:, 1]).max() <= 0.075
+    # The README's figures in % of the diagonal divide by this one: 0.236 m (measured 0.2359 m).
+    assert np.linalg.norm(np.ptp(v, axis=0)) == pytest.approx(0.236, abs=0.001)
 
 
 def test_watertight_manifold_outward(vase):
