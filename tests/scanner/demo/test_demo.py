@@ -59,6 +59,38 @@ def test_demo_writes_a_metric_watertight_mesh(demo_run):
     assert json.loads((out / "scan_gray" / "session.json").read_text())["method"] == "gray"
 
 
+
+def test_the_readme_figures_that_hold_at_the_test_resolution(demo_run):
+    # This run is the realism table's setting (benchmarks/realism.py: 320 pixels, 8 views, realistic,
+    # estimated calibration) with seed 3: its `gray` row says 0.150% of the diagonal and 79.7% over the
+    # observed surface (measured here: 0.155%, 79.7%, F-score 0.76). Pinned within 2x (completeness:
+    # the missing share within 2x).
+    _, _, report = demo_run
+    seen = report["observed"]
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00150
+    assert seen["completeness"] > 1 - 2 * (1 - 0.797) and seen["f_score"] > 1 - 2 * (1 - 0.76)
+    assert report["genus"] == {"mesh": 0, "truth": 0}            # "watertight, genus 0 like the truth"
+    # The calibration against the truth (the README's default-demo row at 1280 pixels; measured here):
+    # camera RMS 0.046 px (0.050), residual field 0.011 px systematic against 0.009 px of noise (0.010,
+    # 0.009), fx -0.09% (-0.07%); projector fx, fy -0.14%, -0.23% (-0.07%, -0.17%), cx +3.0 px (+2.5);
+    # camera-projector 0.12 deg, 0.44 mm (0.03 deg, 0.42 mm): each within 2x.
+    cal = report["calibration"]
+    camera = cal["quality"]["camera"]
+    assert 0.5 * 0.046 < camera["rms_px"] < 2 * 0.046
+    assert 0.5 * 0.011 < camera["residual_field"]["systematic_rms_px"] < 2 * 0.011
+    assert 0.5 * 0.009 < camera["residual_field"]["noise_rms_px"] < 2 * 0.009
+    assert abs(cal["camera"]["fx"]["error_percent"]) < 2 * 0.09 and abs(cal["camera"]["fy"]["error_percent"]) < 2 * 0.09
+    assert abs(cal["projector"]["fx"]["error_percent"]) < 2 * 0.14
+    assert abs(cal["projector"]["fy"]["error_percent"]) < 2 * 0.23 and abs(cal["projector"]["cx"]["error_px"]) < 2 * 3.0
+    assert cal["camera_from_projector"]["rotation_error_deg"] < 2 * 0.12
+    assert cal["camera_from_projector"]["translation_error_mm"] < 2 * 0.44
+    # Projector gamma 2.12 against the sRGB curve's best power 2.08 (measured 2.116 / 2.083); the board
+    # measured as 0.02508 m squares where it was printed 0.3% large, 0.025075 (measured 0.025068).
+    assert cal["projector_gamma"]["true"] == pytest.approx(2.08, abs=0.01)
+    assert cal["projector_gamma"]["estimated"] == pytest.approx(2.12, abs=0.06)
+    square_m = float(cal["quality"]["board"].rsplit(":", 1)[1])
+    assert abs(square_m - 0.025075) < 0.25 * (0.025075 - 0.025)
+
 def test_every_stage_reports_progress_and_the_twin_says_what_it_is(demo_run):
     starts = {e.id: e for e in EVENTS if isinstance(e, TaskEvent) and e.kind == "start"}
     ends = [e for e in EVENTS if isinstance(e, TaskEvent) and e.kind == "end"]

@@ -32,6 +32,13 @@ def test_quick_demo_scans_calibrated_with_colour(quick):
     assert report["calibration_source"] == "estimated" and report["accuracy_true_calibration"] is None
     acc, colour = report["accuracy"], report["colour"]
     assert acc["accuracy_median_m"] < 0.0008 and acc["completeness"] > 0.4 and report["mesh"]["watertight"]
+    # The README's quick demo (the grey vase: 0.370 mm = 0.157% of the diagonal over the observed surface,
+    # 79.8% complete, F-score 0.76, watertight, genus 0); this run of the same geometry in colour measured
+    # 0.153%, 79.9%, 0.755. Pinned within 2x (completeness and F-score: what is missing within 2x).
+    seen = report["observed"]
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00157
+    assert seen["completeness"] > 1 - 2 * (1 - 0.798) and seen["f_score"] > 1 - 2 * (1 - 0.76)
+    assert report["genus"] == {"mesh": 0, "truth": 0}
     assert colour["delta_e_median"] < 8.2 and colour["delta_e_median_as_stored"] < 16
     assert 0.6 < colour["exposure_gain"] < 2.4 and colour["vertices"] > 2000
     mesh = read_mesh(out / "mesh.ply")
