@@ -33,12 +33,16 @@ import pytest
 from scanner.importers import import_capture
 from scanner.sessions.consistency import self_consistency
 from scanner.sessions.folder import Session
-from scanner.sessions.reconstruct import default_options, reconstruct_session
+from scanner.sessions.reconstruct import default_options, reconstruct_session, registration_options
 from tests.paths import SHARED_DATA
 
 DATA = SHARED_DATA / "laser" / "desktop_turntable"
 pytestmark = [pytest.mark.skipif(not DATA.is_dir(), reason="real data folder ../shared/data/laser absent"),
               pytest.mark.slow]
+
+
+#: The module's reconstruction (its registration's corrections), beside what ``imported`` returns.
+RECONSTRUCTION: list = []
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +51,7 @@ def imported(tmp_path_factory):
     result = import_capture(DATA, out, options={"laser_views": "40"})
     session = Session(out)
     assert default_options(session).voxel_m == 0.001          # the voxel the import suggests (1.5 px at the axis)
-    reconstruct_session(session, progress=False)
+    RECONSTRUCTION.append(reconstruct_session(session, progress=False))
     return result, session, self_consistency(out)
 
 
@@ -81,6 +85,7 @@ def test_markers_half_a_turn_apart_agree_within_a_millimetre_after_registration(
     assert after["median_mm"] < 1.0 and after["p90_mm"] < 4.2                          # 0.63 / 2.09 mm
     assert after["median_mm"] < 1.1 * before["median_mm"]                              # 0.65 mm before
     assert after["radial_mad_mm"] < 0.4 and after["tangential_mad_mm"] < 0.9           # 0.19 / 0.45 mm
+    assert after["vertical_mad_mm"] < 2 * 0.18                                         # the README's 0.18 mm
 
 
 def test_one_closed_mesh_and_what_was_made_up(imported):
@@ -90,6 +95,7 @@ def test_one_closed_mesh_and_what_was_made_up(imported):
     assert mesh["watertight"] and mesh["components"] == 1
     assert mesh["euler_characteristic"] == 2 and mesh["genus"] == 0
     assert 200e-6 < mesh["volume_m3"] < 300e-6                                         # 248 cm^3
+    assert 33_000 < mesh["triangles"] < 135_000                                        # 67,302
     assert figures["points"] > 60_000                                                  # 125,775
     made_up = figures["unsupported"]
     # The underside of the block is the closure on the platform (44 cm^2); elsewhere 4.5 cm^2 of fills.
@@ -105,6 +111,7 @@ def test_views_half_a_turn_apart_share_almost_no_surface(imported):
         assert half["median_mm"] < 0.3 and half["p90_mm"] < 4.7                        # 0.13-0.14 / 2.3 mm
         far = figures["far_views_90deg"][poses]
         assert far["median_mm"] < 1.15 and far["p90_mm"] < 6.8                         # 0.57 / 3.4 mm
+        assert far["overlap_fraction"] < 2 * 0.0019                                    # the README's 0.19%
 
 
 def test_frames_are_the_sources_bytes(imported):
@@ -114,3 +121,17 @@ def test_frames_are_the_sources_bytes(imported):
         src = DATA / "scan_frames" / f"step_num{k + 1}.jpg"
         assert rec.frames[0].sha256 == hashlib.sha256(src.read_bytes()).hexdigest()
         assert rec.angle_deg == pytest.approx(1.125 * k)
+
+
+def test_the_turntable_prior_is_the_calibrations_and_icp_moves_the_sectors_little(imported):
+    # The README's registration row: the prior from the calibration, 1.01 deg about the axis (the
+    # markers' angle scatter, 0.72 deg), 0.08 deg tilt and 0.2 mm from the axis fit's 0.14 mm residual;
+    # ICP between the 16 laser sectors moves them by at most 0.09 deg / 0.17 mm. Pinned within 2x.
+    _, session, _ = imported
+    assert 0.36 < session.calibration.quality["turntable"]["angle_error_rms_deg"] < 1.44
+    prior = registration_options(session)
+    assert 0.5 < prior.turntable_sigma_deg < 2.0
+    assert 0.04 < prior.turntable_tilt_sigma_deg < 0.16 and 0.1e-3 < prior.turntable_sigma_m < 0.4e-3
+    views = RECONSTRUCTION[0].registration.views
+    assert len(views) == 16
+    assert max(v.angle_deg for v in views) < 2 * 0.09 and max(v.translation_mm for v in views) < 2 * 0.17
