@@ -35,9 +35,9 @@ def test_demo_writes_a_metric_watertight_mesh(demo_run):
     assert report["mesh"]["watertight"] and report["rig_profile"] == "realistic"
     assert any("units: metres" in c for c in mesh.comments)
     # Pinned within 2x of what this configuration measures (the README's figures are at 1280 pixels):
-    # over the observed surface 0.187% of the diagonal and 79% complete, 6.1% of the mesh synthesised.
+    # over the observed surface 0.155% of the diagonal and 79.7% complete, 6.1% of the mesh synthesised.
     seen = report["observed"]
-    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00187
+    assert seen["relative_to_diagonal"]["accuracy_median"] < 2 * 0.00155
     assert seen["completeness"] > 0.7 and seen["f_score"] > 0.6
     assert 0.8 < seen["observed_share"] < 0.95           # the bottom and the undersides are never seen
     synth = report["synthesised"]

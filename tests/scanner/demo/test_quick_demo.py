@@ -1,7 +1,7 @@
 """``scanner demo --quick`` from the command line, on the multi-coloured vase with a colour camera.
 
 The figures are pinned within about 2x of those measured for the README (320x256 camera, 8 stops,
-seed 0): median error 0.39 mm, completeness 79.5%, colour error CIE76 delta E*ab 4.2 after one
+seed 0): median error 0.32 mm over the whole mesh (0.36 mm, 79.9% complete over the observed surface), colour error CIE76 delta E*ab 4.2 after one
 exposure gain (1.18) and 7.8 as stored; the folder keeps 15 MB (``--keep-frames decoded``).
 """
 
