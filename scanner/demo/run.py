@@ -453,7 +453,8 @@ def _more_passes(out: Path, options: DemoOptions, method: str, calibration: RigC
               colours=mesh.colours)
     accuracy = evaluate_mesh(mesh.vertices, mesh.triangles, truth.vertices, truth.triangles)
     result = {"count": options.passes, "merged": len(kept), "alignments": [a.to_dict() for a in alignments],
-              "mesh": mesh.stats.to_dict(), "accuracy": accuracy.to_dict(), "platform_closure": False}
+              "mesh": mesh.stats.to_dict(), "accuracy": accuracy.to_dict(), "platform_closure": False,
+              "genus": {"mesh": genus(mesh.vertices, mesh.triangles), "truth": genus(truth.vertices, truth.triangles)}}
     write_text_atomic(folder / "report.json", json.dumps(result, indent=2, default=json_default))
     return result
 
