@@ -44,6 +44,15 @@ from scanner.registration.multiview import RegistrationOptions, RegistrationResu
 
 log = logging.getLogger(__name__)
 
+#: Fused pieces smaller than this fraction of the largest are dropped by a merge (the turntable
+#: pipeline drops those under 5%). Scans from anywhere often cover an object only in part (a side never
+#: scanned, a base never turned over), and the fused surface then falls into several real pieces: ten of
+#: Stanford's dragon scans fused with Stanford's own poses give a second piece of 23 cm^2, 4.5% of the
+#: largest and all of it within 1.25 mm of Stanford's reconstruction; dropping it cost 4 points of recall
+#: over the observed surface (0.957 -> 0.912, ``benchmarks/merge_real.py``). Noise floaters are pieces of a
+#: few voxels, far below 1%.
+MERGE_MIN_COMPONENT_FRACTION = 0.01
+
 
 @dataclass(frozen=True, kw_only=True)
 class MergeOptions:
@@ -61,7 +70,7 @@ class MergeOptions:
         Refinement voxel as a fraction of the global voxel.
     fusion : ReconstructOptions or None
         Fusion settings (voxel and method are replaced by the fields above); None: defaults without
-        platform closure.
+        platform closure, and only pieces under 1% of the largest dropped (:data:`MERGE_MIN_COMPONENT_FRACTION`).
     """
 
     voxel_m: float | None = None
@@ -208,7 +217,8 @@ def merge_scans(inputs: Sequence[ScanInput], *, initial_poses: Sequence[np.ndarr
 
     t = time.perf_counter()
     voxel = opt.voxel_m or _default_fusion_voxel([inputs[i] for i in kept])
-    fusion = opt.fusion or ReconstructOptions(close_on_platform=False, registration=None)
+    fusion = opt.fusion or ReconstructOptions(close_on_platform=False, registration=None,
+                                              min_component_fraction=MERGE_MIN_COMPONENT_FRACTION)
     fusion = replace(fusion, voxel_m=voxel, method=opt.method)
     mesh = fuse(scans, fusion, progress=progress)
     timings["fusion"] = time.perf_counter() - t
