@@ -74,7 +74,7 @@ def test_ten_dragon_views_without_poses_reach_the_refined_stanford_alignment(dra
         assert frames.rotation_angle_deg(s[:3, :3]) < 1.2                                            # measured 0.56
 
 
-def test_against_stanfords_reconstruction(dragon, vrip):
+def test_against_stanfords_reconstruction(vrip, dragon):
     """README: merged without poses 0.48 mm median; the same fusion with the .conf poses 0.073 mm."""
     conf, inputs, merged = dragon
     ref_v, ref_t = vrip
