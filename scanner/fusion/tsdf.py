@@ -53,7 +53,7 @@ import open3d as o3d
 from calibration import frames
 from calibration.errors import ScannerError
 from scanner.fusion.meshing import canonical_order
-from scanner.fusion.tsdf_kernel import integrate_blocks, mark_blocks, usable_cells
+from scanner.fusion.tsdf_kernel import integrate_blocks, mark_blocks, usable_rows, view_pixels
 from scanner.geometry.projection import projection_constants
 from scanner.geometry.range_scan import RangeScan
 from scanner.threads import kernel_threads
@@ -62,6 +62,20 @@ _BLOCK_RESOLUTION = 8  # voxels per block edge (Open3D's usual value)
 _DENSE_GRID_LIMIT = 50_000_000  # cells; above this the block set is found by np.unique
 _NO_COLOUR = np.zeros((1, 1, 0), np.float32)
 _NO_COLOUR_ATTR = np.zeros((1, 0), np.float32)
+_POOL: dict[int, ThreadPoolExecutor] = {}
+
+
+def _map(fn, items) -> list:
+    """``fn`` over ``items``, in a pool of :func:`scanner.threads.kernel_threads` threads kept for the
+    process (starting threads for every view cost about as much as a small view's update)."""
+    items = list(items)
+    threads = kernel_threads()
+    if threads <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    pool = _POOL.get(threads)
+    if pool is None:
+        pool = _POOL.setdefault(threads, ThreadPoolExecutor(threads, thread_name_prefix="tsdf"))
+    return list(pool.map(fn, items))
 
 
 class TsdfVolume:
@@ -115,21 +129,62 @@ class TsdfVolume:
         """Number of allocated blocks."""
         return int(self._vbg.hashmap().size())
 
-    def _blocks_near(self, scan: RangeScan, weights: np.ndarray) -> np.ndarray:
-        """Block coordinates of every block meeting the truncation box of any usable point, (N, 3) int32.
+    def _cells(self) -> tuple[int, float, int]:
+        """(cells per block edge, cell edge in metres, truncation distance in whole cells) of the block search.
 
-        Points are marked in an occupancy grid of cells at most one truncation
-        distance wide, the grid is dilated by the truncation distance (rounded
-        up to whole cells, so the band is conservative), and the cells are
-        merged into blocks; the blocks come in lexicographic order.
+        Cells are at most one truncation distance wide, so dilating by ``reach`` cells
+        covers the truncation band conservatively.
         """
         per_block = max(1, int(np.ceil(self._block_m / self.truncation_m)))  # cells per block edge
         cell_m = self._block_m / per_block
-        reach = int(np.ceil(self.truncation_m / cell_m))
-        cells = usable_cells(scan.points, scan.valid, weights, np.asarray(scan.turntable_from_camera, float), cell_m)
-        lo = (np.array([cells[:, k].min() for k in range(3)]) - reach) // per_block * per_block
+        return per_block, cell_m, int(np.ceil(self.truncation_m / cell_m))
+
+    def _view(self, scan: RangeScan, weights: np.ndarray):
+        """The view's depth window and its usable pixels' cells (:func:`scanner.fusion.tsdf_kernel.view_pixels`).
+
+        Returns ``(depth, r0, c0, cells, bounds)``, or None if no pixel is usable. The rows are
+        split between the kernel threads at the median usable pixel.
+        """
+        h = scan.valid.shape[0]
+        count, first, last = (np.empty(h, np.int64) for _ in range(3))
+        halves = [0, h // 2, h] if kernel_threads() > 1 else [0, h]
+        _map(lambda p: usable_rows(scan.valid, weights, halves[p], halves[p + 1], count, first, last),
+             range(len(halves) - 1))
+        rows = np.flatnonzero(count)
+        if rows.size == 0:
+            return None
+        r0, r1 = int(rows[0]), int(rows[-1]) + 1
+        c0, c1 = int(first.min()), int(last.max()) + 1
+        offsets = np.concatenate([[0], np.cumsum(count)])
+        n = int(offsets[-1])
+        depth = np.empty((r1 - r0, c1 - c0), np.float32)
+        cells = np.empty((n, 3), np.int64)
+        _, cell_m, _ = self._cells()
+        tt_from_cam = np.asarray(scan.turntable_from_camera, float)
+        parts = kernel_threads() if n > 20_000 else 1
+        cuts = [r0] + [int(np.searchsorted(offsets, n * p // parts)) for p in range(1, parts)] + [r1]
+        bounds = [np.array([[np.iinfo(np.int64).max] * 3, [np.iinfo(np.int64).min] * 3]) for _ in range(parts)]
+
+        def run(p: int) -> None:
+            view_pixels(scan.points, scan.valid, weights, tt_from_cam, cell_m, r0, c0, cuts[p], cuts[p + 1],
+                        int(offsets[cuts[p]]), depth, cells, bounds[p])
+
+        _map(run, range(parts))
+        both = np.stack(bounds)
+        return depth, r0, c0, cells, np.stack([both[:, 0].min(axis=0), both[:, 1].max(axis=0)])
+
+    def _blocks_near(self, cells: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+        """Block coordinates of every block meeting the truncation box of any usable point, (N, 3) int32.
+
+        ``cells`` are the usable points' cells (:meth:`_cells`), ``bounds`` their least and largest
+        per axis. They are marked in an occupancy grid, dilated by the truncation distance (rounded
+        up to whole cells, so the band is conservative), and merged into blocks; the blocks come
+        in lexicographic order.
+        """
+        per_block, _, reach = self._cells()
+        lo = (bounds[0] - reach) // per_block * per_block
         cells -= lo                     # the grid starts on a block boundary
-        dims = (np.array([cells[:, k].max() for k in range(3)]) + reach) // per_block * per_block + per_block
+        dims = (bounds[1] - lo + reach) // per_block * per_block + per_block
         if np.prod(dims) > _DENSE_GRID_LIMIT:  # a far outlier spread the box: sort-based instead
             near = np.unique(cells, axis=0)
             offsets = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * 3, indexing="ij"), -1)
@@ -160,9 +215,11 @@ class TsdfVolume:
         weights = scan.confidence if weights is None else np.asarray(weights, dtype=np.float32)
         if weights.shape != scan.valid.shape:
             raise ValueError(f"weights have shape {weights.shape}, expected {scan.valid.shape}")
-        if not (scan.valid & (weights > 0)).any():
+        view = self._view(scan, weights)
+        if view is None:
             return 0
-        keys = self._blocks_near(scan, weights)
+        depth, r0, c0, cells, bounds = view
+        keys = self._blocks_near(cells, bounds)
         coords = o3d.core.Tensor(keys, device=self._device)
         hashmap = self._vbg.hashmap()
         new_buf, is_new = hashmap.activate(coords)
@@ -188,19 +245,14 @@ class TsdfVolume:
             colours = (np.full((h, w, 3), np.nan, np.float32) if scan.colour is None
                        else np.ascontiguousarray(scan.colour, np.float32))
         args = (_BLOCK_RESOLUTION, np.float32(self.voxel_m), frames.invert(scan.turntable_from_camera),
-                projection_constants(scan.camera, np.float64), np.ascontiguousarray(scan.points, np.float32),
-                scan.valid, weights, self.truncation_m, np.float32(self.max_weight), tsdf, weight,
-                colours, colour_attr)
-        # Blocks are independent: two threads take half each (the kernel releases the GIL).
-        half = (len(keys) + 1) // 2
-        if kernel_threads() > 1 and len(keys) > 64:
-            with ThreadPoolExecutor(kernel_threads()) as pool:
-                parts = list(pool.map(lambda r: integrate_blocks(keys, buffers, r[0], r[1], *args),
-                                      [(0, half), (half, len(keys))]))
-        else:
-            parts = [integrate_blocks(keys, buffers, 0, len(keys), *args)]
+                projection_constants(scan.camera, np.float64), depth, r0, c0, weights, self.truncation_m,
+                np.float32(self.max_weight), tsdf, weight, colours, colour_attr)
+        # Blocks are independent: the kernel threads take a share each (the kernel releases the GIL).
+        parts = kernel_threads() if len(keys) > 64 else 1
+        cuts = [len(keys) * p // parts for p in range(parts + 1)]
+        counts = _map(lambda p: integrate_blocks(keys, buffers, cuts[p], cuts[p + 1], *args), range(parts))
         self.views_integrated += 1
-        return int(sum(parts))
+        return int(sum(counts))
 
     def colour_at(self, points: np.ndarray) -> np.ndarray:
         """Fused colour at turntable-frame ``points`` (N, 3), trilinear over the voxels that have one.
