@@ -16,8 +16,14 @@ and measures:
   ``processing_to_capture_ratio``;
 * frame read ms and bytes per frame for the session's format (Zstandard TIFF)
   and the previous one (PNG), the same frames;
-* registration of all views offline (no alignments cached) and what was left
-  of it after the last frame while streaming.
+* registration of all views offline (no alignments cached), medians of ``--runs``,
+  against its target (``registration_16_views_s_target``: 1 s for the 16 views), and
+  what was left of it after the last frame while streaming;
+* TSDF integration as the fusion does it (``tsdf_integrate_ms_per_view``): every
+  registered view, with its fusion weights, into one volume at the default voxel,
+  ``--runs`` times; the median over views and runs, wall and CPU, against its target
+  (``tsdf_integrate_ms_target``: 10 ms). The per-station ``integrate`` stage above is
+  the first stations' calls only (mostly new blocks), kept beside the reference code.
 
 The machine may be shared: compare the ratios measured side by side in one run,
 read the medians with the raw runs, and re-run on a quiet machine for absolute
@@ -32,6 +38,7 @@ object (see benchmarks/README.md).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import logging
 import os
@@ -228,6 +235,36 @@ def _method_stage_times(method, session, stations, runs, calibration, volume, ts
             "sum": ("view_total", "integrate")}
 
 
+def _pose_shift(a, b) -> tuple[float, float]:
+    """(deg, mm) between two poses: the rotation, and the largest move of the working volume's corners."""
+    from calibration import frames
+
+    e = np.asarray(a) @ frames.invert(np.asarray(b))
+    corners = np.array([[x, y, z] for x in (-0.17, 0.17) for y in (-0.17, 0.17) for z in (0.0, 0.27)])
+    return frames.rotation_angle_deg(e), float(np.abs(frames.apply(e, corners) - corners).max() * 1e3)
+
+
+def tsdf_integration(scans, session, runs: int) -> dict:
+    """Median wall and CPU ms per view of fusing ``scans`` (registered) as the fusion does, ``runs`` times."""
+    from scanner.fusion.tsdf import TsdfVolume
+    from scanner.fusion.weights import fusion_weights
+    from scanner.sessions.reconstruct import default_options
+
+    options = default_options(session)
+    weights = [fusion_weights(s, options=options.weights) for s in scans]
+    TsdfVolume(voxel_m=options.voxel_m).integrate(scans[0], weights[0])       # compiled kernels loaded
+    wall, cpu = [], []
+    for _ in range(runs):
+        volume = TsdfVolume(voxel_m=options.voxel_m)
+        for scan, w in zip(scans, weights):
+            c, t = time.process_time(), time.perf_counter()
+            volume.integrate(scan, w)
+            wall.append((time.perf_counter() - t) * 1e3)
+            cpu.append((time.process_time() - c) * 1e3)
+    return {"wall_ms": statistics.median(wall), "cpu_ms": statistics.median(cpu), "voxel_m": options.voxel_m,
+            "views": len(scans), "runs": runs, "blocks": volume.block_count}
+
+
 def capture_session(method: str, views: int, width: int, folder: Path):
     """A streamed capture of the simulated rig; returns (session, reconstruction, capture wall s)."""
     from scanner.sessions.start import start_scan
@@ -280,7 +317,14 @@ def main() -> int:
             previous = sum(stages["previous"][s]["wall_ms"] for s in per_view if s in stages["previous"])
             log(f"{method}: registration of {len(recon.scans)} views offline")
             reg_options = default_options(session).registration
-            reg_wall, reg_cpu, _, _ = timed(lambda: register_views(recon.scans, options=reg_options), 1)
+            reg_wall, reg_cpu, reg_runs, _ = timed(lambda: register_views(recon.scans, options=reg_options), args.runs)
+            coarse_options = dataclasses.replace(reg_options, coarse_voxel_m=2 * reg_options.voxel_m)
+            coarse_wall, coarse_cpu, coarse_runs, coarse = timed(
+                lambda: register_views(recon.scans, options=coarse_options), args.runs)
+            default = register_views(recon.scans, options=reg_options)
+            coarse_shift = [_pose_shift(a, b) for a, b in zip(coarse.poses, default.poses)]
+            log(f"{method}: TSDF integration of {len(recon.scans)} views, {args.runs} runs")
+            tsdf = tsdf_integration(recon.scans, session, args.runs)
             formats = frame_formats(session, 0, folder, args.runs)
             result["methods"][method] = {
                 "frames_per_view": frames,
@@ -299,6 +343,15 @@ def main() -> int:
                 "after_last_frame_s": {k: recon.timings_s.get(k) for k in ("registration", "fusion_meshing")},
                 "simulated_capture_wall_s": capture_s,
                 "registration_offline_s": reg_wall / 1e3, "registration_offline_cpu_s": reg_cpu / 1e3,
+                "registration_offline_runs_s": [r / 1e3 for r in reg_runs],
+                # The opt-in coarse stages (RegistrationOptions.coarse_voxel_m, here twice the voxel): time,
+                # and how far its poses are from the default's (deg, mm of the working volume's corners).
+                "registration_offline_coarse_s": coarse_wall / 1e3, "registration_offline_coarse_cpu_s": coarse_cpu / 1e3,
+                "registration_offline_coarse_runs_s": [r / 1e3 for r in coarse_runs],
+                "registration_coarse_pose_shift_max": {"deg": max(d for d, _ in coarse_shift),
+                                                       "mm": max(mm for _, mm in coarse_shift)},
+                "tsdf_integrate_ms_per_view": tsdf["wall_ms"], "tsdf_integrate_cpu_ms_per_view": tsdf["cpu_ms"],
+                "tsdf_integration": tsdf,
                 "frame_formats": formats,
                 "mesh_triangles": len(recon.triangles),
             }
@@ -308,6 +361,13 @@ def main() -> int:
     result["load_average_end"] = list(os.getloadavg())
     for key in ("processing_to_capture_ratio", "mesh_after_last_frame_s"):
         result[key] = {m: r[key] for m, r in result["methods"].items()}
+    # Issue 16's fusion and registration targets (wall time; the CPU figures say what a quiet machine would take).
+    result["tsdf_integrate_ms_per_view"] = {m: r["tsdf_integrate_ms_per_view"] for m, r in result["methods"].items()}
+    result["tsdf_integrate_ms_target"] = 10
+    result["tsdf_integrate_met"] = {m: v <= 10 for m, v in result["tsdf_integrate_ms_per_view"].items()}
+    result["registration_16_views_s"] = {m: r["registration_offline_s"] for m, r in result["methods"].items()}
+    result["registration_16_views_s_target"] = 1
+    result["registration_met"] = {m: v <= 1 for m, v in result["registration_16_views_s"].items()}
     emit_json(result)
     return 0
 

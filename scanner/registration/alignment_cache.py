@@ -8,6 +8,8 @@ the same with or without it:
 
 * the pairs missing from the cache are aligned in two threads (open3d's ICP
   releases the GIL);
+* each view's coarse cloud (the ICP stages before the last, ``coarse_voxel_m``) is
+  made once, for all its pairs;
 * a scan session being captured fills it as stations arrive
   (:meth:`AlignmentCache.prefetch`, from :mod:`scanner.sessions.streaming`), so
   that after the last frame only the pairs that involve the last view are left.
@@ -28,7 +30,7 @@ import numpy as np
 import open3d as o3d
 
 from scanner.geometry.range_scan import RangeScan
-from scanner.registration.pairwise_icp import PairwiseAlignment, align_pair, downsample_scan
+from scanner.registration.pairwise_icp import PairwiseAlignment, align_pair, coarse_cloud, downsample_scan
 from scanner.threads import kernel_threads
 
 
@@ -44,6 +46,7 @@ class AlignmentCache:
     def __init__(self) -> None:
         self._clouds: dict[int, tuple[str, float, o3d.geometry.PointCloud]] = {}
         self._pairs: dict[tuple[int, int], tuple[tuple, PairwiseAlignment]] = {}
+        self._coarse: dict[int, tuple[o3d.geometry.PointCloud, float, o3d.geometry.PointCloud]] = {}
         self._lock = threading.Lock()
 
     def cloud(self, index: int, scan: RangeScan, *, voxel_m: float) -> o3d.geometry.PointCloud:
@@ -56,6 +59,17 @@ class AlignmentCache:
         pcd = downsample_scan(scan, voxel_m=voxel_m)
         with self._lock:
             self._clouds[index] = (key, voxel_m, pcd)
+        return pcd
+
+    def _coarse_cloud(self, index: int, cloud: o3d.geometry.PointCloud, voxel_m: float) -> o3d.geometry.PointCloud:
+        """View ``index``'s cloud ``cloud`` downsampled to ``voxel_m`` (made once per cloud)."""
+        with self._lock:
+            hit = self._coarse.get(index)
+        if hit is not None and hit[0] is cloud and hit[1] == voxel_m:
+            return hit[2]
+        pcd = coarse_cloud(cloud, voxel_m=voxel_m)
+        with self._lock:
+            self._coarse[index] = (cloud, voxel_m, pcd)
         return pcd
 
     def _settings(self, source: int, target: int, icp: dict) -> tuple:
@@ -83,9 +97,13 @@ class AlignmentCache:
             else:
                 todo.append((s, t, settings))
 
+        v = icp.get("coarse_voxel_m")     # each view's coarse cloud, once, before the pairs share it
+        coarse = {} if v is None else {i: self._coarse_cloud(i, clouds[i], v)
+                                       for i in dict.fromkeys(i for s, t, _ in todo for i in (s, t))}
+
         def run(job):
             s, t, settings = job
-            a = align_pair(clouds[s], clouds[t], **icp)
+            a = align_pair(clouds[s], clouds[t], coarse=(coarse[s], coarse[t]) if coarse else None, **icp)
             with self._lock:
                 self._pairs[(s, t)] = (settings, a)
             return (s, t), a

@@ -83,6 +83,7 @@ import itertools
 import logging
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -100,6 +101,7 @@ from scanner.registration.pairwise_icp import (
     PairwiseAlignment,
     RobustKernel,
 )
+from scanner.threads import kernel_threads
 
 _log = logging.getLogger(__name__)
 _reg = o3d.pipelines.registration
@@ -118,6 +120,13 @@ class RegistrationOptions:
     ----------
     voxel_m : float
         Voxel size of the downsampling before ICP.
+    coarse_voxel_m : float or None
+        Voxel of the clouds the ICP stages before the last run on (each view's
+        downsampled once more, once for all its pairs:
+        :func:`scanner.registration.pairwise_icp.coarse_cloud`); the last stage runs
+        on ``voxel_m``. Half the ICP time, poses within the last stage's convergence
+        tolerance of those without it (see :mod:`scanner.registration.pairwise_icp`).
+        None (default): every stage on ``voxel_m``.
     max_distances_m : tuple of float
         Correspondence distances of the coarse-to-fine ICP stages, decreasing;
         the first must exceed the largest expected initial misalignment, the
@@ -194,6 +203,7 @@ class RegistrationOptions:
     """
 
     voxel_m: float = 0.0015
+    coarse_voxel_m: float | None = None
     max_distances_m: tuple[float, ...] = (0.008, 0.004, 0.002)
     max_iterations: int = 30
     estimation: Estimation = "symmetric"
@@ -227,6 +237,8 @@ class RegistrationOptions:
             raise ValueError(f"min_edge_overlap must be in (0, 1], got {self.min_edge_overlap}")
         if self.voxel_m <= 0:
             raise ValueError(f"voxel_m must be positive, got {self.voxel_m}")
+        if self.coarse_voxel_m is not None and not self.coarse_voxel_m > 0:
+            raise ValueError(f"coarse_voxel_m must be positive or None, got {self.coarse_voxel_m}")
         sigmas = {"turntable_tilt_sigma_deg": self.turntable_tilt_sigma_deg,
                   "turntable_sigma_m": self.turntable_sigma_m, "icp_min_residual_m": self.icp_min_residual_m,
                   "line_process_chi2": self.line_process_chi2}
@@ -386,7 +398,7 @@ def _edge_list(n: int, options: RegistrationOptions) -> list[tuple[int, int, Edg
 def icp_settings(opt: RegistrationOptions) -> dict:
     """The keyword arguments of :func:`scanner.registration.pairwise_icp.align_pair` for ``opt``."""
     return {"max_distances_m": tuple(opt.max_distances_m), "max_iterations": opt.max_iterations,
-            "robust_kernel": opt.robust_kernel, "estimation": opt.estimation}
+            "robust_kernel": opt.robust_kernel, "estimation": opt.estimation, "coarse_voxel_m": opt.coarse_voxel_m}
 
 
 def ring_pairs(n: int, view: int, options: RegistrationOptions) -> list[tuple[int, int]]:
@@ -433,7 +445,8 @@ def register_views(scans: Sequence[RangeScan], *, options: RegistrationOptions |
     t0 = time.perf_counter()
     initial = [np.asarray(s.turntable_from_camera, dtype=float) for s in scans]
     cache = cache if cache is not None else AlignmentCache()
-    clouds = [cache.cloud(i, s, voxel_m=opt.voxel_m) for i, s in enumerate(scans)]
+    with ThreadPoolExecutor(kernel_threads()) as pool:     # open3d's downsampling releases the GIL in part
+        clouds = list(pool.map(lambda job: cache.cloud(job[0], job[1], voxel_m=opt.voxel_m), enumerate(scans)))
     t1 = time.perf_counter()
     _log.info("registration: %d views downsampled to %s points at %.1f mm in %.2f s", n,
               [len(c.points) for c in clouds], opt.voxel_m * 1e3, t1 - t0)

@@ -3,6 +3,24 @@
 Both clouds are in the turntable frame of their views' *initial* poses, so ICP
 starts at the identity and estimates a small correction. open3d's legacy
 (CPU) pipeline is used: it was measured 8-30x faster than the tensor one here.
+
+Where the time went (the default demo's 16 views, 32 pairs, 14,000 points a view at
+1.5 mm): three stages of 3-4, 3 and 2-3 iterations, each iteration a nearest-neighbour
+search of every source point (about 8 ms with the k-d tree open3d builds for every
+call), the stages costing about the same, and a fourth search to evaluate the result.
+That evaluation is gone: open3d's own result is evaluated at the final transformation
+(the poses are those of the separate evaluation to 2e-12 mm on the demo's views).
+
+``coarse_voxel_m`` (off by default) runs the stages before the last on clouds
+downsampled again to a coarser voxel (3 mm: a quarter of the points), which only bring
+the last stage its start; the last stage, its distance, iterations and convergence
+criteria are unchanged. ICP's CPU time falls by half (3.3 s -> 1.75 s for the demo's
+16 views). It is off because the last stage stops within its convergence tolerance of
+its fixed point, so another start moves the result within that tolerance: on the demo's
+views by 0.0004 deg and 2 um at most per view (median 0.0002 deg, 0.9 um), and the fused
+mesh by 0.05 um at the median but up to 0.19 mm where a marching-cubes cell flipped (4
+more vertices); its accuracy against the truth is the same (median 0.0280 mm, F-score
+0.9919 against 0.9921), but the demo's figures would no longer be bit-for-bit today's.
 """
 
 from __future__ import annotations
@@ -84,6 +102,15 @@ def downsample_scan(scan: RangeScan, *, voxel_m: float) -> o3d.geometry.PointClo
     return pcd.transform(np.asarray(scan.turntable_from_camera, dtype=float))
 
 
+def coarse_cloud(cloud: o3d.geometry.PointCloud, *, voxel_m: float) -> o3d.geometry.PointCloud:
+    """``cloud`` (with normals) downsampled again to ``voxel_m``, normals re-normalised (the coarse ICP stages)."""
+    pcd = cloud.voxel_down_sample(voxel_m)
+    if pcd.has_normals() and len(pcd.points) > 0:
+        n = np.asarray(pcd.normals)
+        pcd.normals = o3d.utility.Vector3dVector(n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12))
+    return pcd
+
+
 def _estimation(estimation: Estimation, robust_kernel: RobustKernel,
                 scale_m: float) -> _reg.TransformationEstimation:
     """The ICP objective with its robust kernel at ``scale_m``."""
@@ -101,7 +128,8 @@ def _estimation(estimation: Estimation, robust_kernel: RobustKernel,
 def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, *,
                max_distances_m: tuple[float, ...], max_iterations: int = 30,
                robust_kernel: RobustKernel = "tukey",
-               estimation: Estimation = "symmetric") -> PairwiseAlignment:
+               estimation: Estimation = "symmetric", coarse_voxel_m: float | None = None,
+               coarse: tuple[o3d.geometry.PointCloud, o3d.geometry.PointCloud] | None = None) -> PairwiseAlignment:
     """Coarse-to-fine ICP of ``source`` onto ``target``, starting at the identity.
 
     Parameters
@@ -117,6 +145,11 @@ def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
     estimation : {"symmetric", "point_to_plane"}
         Symmetric point-to-plane (Rusinkiewicz 2019, both normals) or classic
         point-to-plane (target normals).
+    coarse_voxel_m : float, optional
+        Run the stages before the last on the clouds downsampled to this voxel
+        (:func:`coarse_cloud`); None: every stage on the clouds as given.
+    coarse : (source, target) clouds, optional
+        Those coarse clouds, computed before (e.g. once per view for all its pairs).
 
     Returns
     -------
@@ -129,13 +162,17 @@ def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
     if len(source.points) == 0 or len(target.points) == 0:
         return empty
     criteria = _reg.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=max_iterations)
-    for d in max_distances_m:
-        res = _reg.registration_icp(source, target, d, t, _estimation(estimation, robust_kernel, d), criteria)
+    first = (source, target)
+    if coarse_voxel_m is not None and len(max_distances_m) > 1:
+        first = coarse or (coarse_cloud(source, voxel_m=coarse_voxel_m), coarse_cloud(target, voxel_m=coarse_voxel_m))
+        if len(first[0].points) == 0 or len(first[1].points) == 0:
+            first = (source, target)
+    for k, d in enumerate(max_distances_m):
+        src, tgt = first if k < len(max_distances_m) - 1 else (source, target)
+        res = _reg.registration_icp(src, tgt, d, t, _estimation(estimation, robust_kernel, d), criteria)
         t = np.asarray(res.transformation)
-    d = max_distances_m[-1]
-    # The ICP result may describe the state before its last update: re-evaluate
-    # fitness and correspondences at the final transformation.
-    res = _reg.evaluate_registration(source, target, d, t)
+    # open3d's result is evaluated at its final transformation (the correspondences of the
+    # source moved by each update in turn, which is the source moved by ``t`` to round-off).
     corr = np.asarray(res.correspondence_set)
     if len(corr) == 0:
         return PairwiseAlignment(t, 0.0, 0.0, 0.0, 0, np.zeros((6, 6)), np.zeros(3))

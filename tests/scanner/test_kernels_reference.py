@@ -161,6 +161,40 @@ def test_tsdf_integration_is_today_s(views):
     assert np.array_equal(np.unique(va, axis=0), np.unique(vb, axis=0))
 
 
+def test_tsdf_depth_window_edges_are_today_s(views):
+    """The depth window (the usable pixels' bounding box) at the image's far edges, NaN and negative
+    weights, and nothing usable: the reference's volume."""
+    cal, gray, phase, stations = views
+    angle, frames_g, frames_p = stations[0]
+    px, py, conf = _coordinates(cal, gray, phase, frames_g, frames_p)[0]
+    scan = triangulate(cal.camera, cal.projector, cal.camera_from_projector, px, py, confidence=conf).with_pose(
+        turntable_from_camera(cal.camera_from_base, angle))
+    rows, cols = np.nonzero(scan.valid)
+    # A wall 0.5 m in front of the camera seen only by the last row and column (the window's far edges).
+    rays = cal.camera.pixel_rays()
+    wall = (rays * (0.5 / rays[..., 2:3])).astype(np.float32)
+    edge = np.zeros_like(scan.valid)
+    edge[-1, :] = edge[:, -1] = True
+    points = np.where(edge[..., None], wall, np.nan).astype(np.float32)
+    conf_edge = np.where(edge, 0.7, 0).astype(np.float32)
+    weights = np.where(scan.valid, scan.confidence, 0).astype(np.float32)
+    weights[rows[::7], cols[::7]] = np.nan
+    weights[rows[3::7], cols[3::7]] = -1.0
+    cases = [type(scan)(points, edge, conf_edge, scan.normals, scan.camera, scan.turntable_from_camera),
+             type(scan)(scan.points, scan.valid, weights, scan.normals, scan.camera, scan.turntable_from_camera),
+             type(scan)(scan.points, np.zeros_like(scan.valid), scan.confidence, scan.normals, scan.camera,
+                        scan.turntable_from_camera)]
+    for case, some in zip(cases, (True, True, False)):
+        new, ref = TsdfVolume(voxel_m=0.002), ref_tsdf.TsdfVolume(voxel_m=0.002)
+        with np.errstate(invalid="ignore"):
+            count = ref.integrate(case)     # (the reference compares NaN weights)
+        assert new.integrate(case) == count and (count > 0) == some
+        if some:
+            for name in ("tsdf", "weight"):
+                a, b = (_by_block(v, name) for v in (new, ref))
+                assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]), name
+
+
 def _by_block(volume, name):
     """(block keys, that attribute per block) in key order: storage order may differ."""
     hm = volume._vbg.hashmap()

@@ -298,3 +298,27 @@ def test_alignments_computed_ahead_give_the_same_poses_and_are_not_recomputed(re
              for i, s in enumerate(initial)]
     register_views(moved, options=POOR_TURNTABLE, cache=cache)
     assert len(calls) == 4                               # the edges of the changed view, recomputed
+
+
+def test_coarse_stages_on_coarser_clouds_land_near_the_same_poses(truth, refined, monkeypatch):
+    """``coarse_voxel_m`` (opt-in): the stages before the last on clouds downsampled again, each view's
+    once for all its pairs; the last stage is unchanged, so the poses stay within its convergence
+    tolerance of those without it, and as close to the truth."""
+    import dataclasses
+
+    from scanner.registration import alignment_cache
+
+    initial, result = refined
+    made = []
+    real = alignment_cache.coarse_cloud
+    monkeypatch.setattr(alignment_cache, "coarse_cloud", lambda *a, **k: made.append(1) or real(*a, **k))
+    coarse = register_views(initial, options=dataclasses.replace(POOR_TURNTABLE, coarse_voxel_m=0.004))
+    assert len(made) == len(initial)                     # one coarse cloud per view, not per pair
+    for a, b, t in zip(coarse.poses, result.poses, truth):
+        d, mm = _pose_error(a, b)
+        assert d < 0.005 and mm < 0.02, (d, mm)
+        d, mm = _pose_error(a, t.turntable_from_camera)
+        assert d < 0.05 and mm < 0.2, (d, mm)
+    assert all(e.accepted for e in coarse.edges)
+    with pytest.raises(ValueError, match="coarse_voxel_m"):
+        RegistrationOptions(coarse_voxel_m=0.0)
