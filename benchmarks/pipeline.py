@@ -236,12 +236,12 @@ def _method_stage_times(method, session, stations, runs, calibration, volume, ts
 
 
 def _pose_shift(a, b) -> tuple[float, float]:
-    """(deg, mm) between two poses: the rotation, and the largest move of the working volume's corners."""
+    """(millidegrees, um) between two poses: the rotation, and the largest move of the working volume's corners."""
     from calibration import frames
 
     e = np.asarray(a) @ frames.invert(np.asarray(b))
     corners = np.array([[x, y, z] for x in (-0.17, 0.17) for y in (-0.17, 0.17) for z in (0.0, 0.27)])
-    return frames.rotation_angle_deg(e), float(np.abs(frames.apply(e, corners) - corners).max() * 1e3)
+    return frames.rotation_angle_deg(e) * 1e3, float(np.abs(frames.apply(e, corners) - corners).max() * 1e6)
 
 
 def tsdf_integration(scans, session, runs: int) -> dict:
@@ -318,7 +318,8 @@ def main() -> int:
             log(f"{method}: registration of {len(recon.scans)} views offline")
             reg_options = default_options(session).registration
             reg_wall, reg_cpu, reg_runs, _ = timed(lambda: register_views(recon.scans, options=reg_options), args.runs)
-            coarse_options = dataclasses.replace(reg_options, coarse_voxel_m=2 * reg_options.voxel_m)
+            coarse_options = dataclasses.replace(reg_options, coarse_voxel_m=2 * reg_options.voxel_m,
+                                                 coarse_stages=len(reg_options.max_distances_m) - 1)
             coarse_wall, coarse_cpu, coarse_runs, coarse = timed(
                 lambda: register_views(recon.scans, options=coarse_options), args.runs)
             default = register_views(recon.scans, options=reg_options)
@@ -344,12 +345,12 @@ def main() -> int:
                 "simulated_capture_wall_s": capture_s,
                 "registration_offline_s": reg_wall / 1e3, "registration_offline_cpu_s": reg_cpu / 1e3,
                 "registration_offline_runs_s": [r / 1e3 for r in reg_runs],
-                # The opt-in coarse stages (RegistrationOptions.coarse_voxel_m, here twice the voxel): time,
-                # and how far its poses are from the default's (deg, mm of the working volume's corners).
+                # The opt-in coarse stages (RegistrationOptions.coarse_voxel_m, twice the voxel, every stage but the last):
+                # time, and how far its poses are from the default's.
                 "registration_offline_coarse_s": coarse_wall / 1e3, "registration_offline_coarse_cpu_s": coarse_cpu / 1e3,
                 "registration_offline_coarse_runs_s": [r / 1e3 for r in coarse_runs],
-                "registration_coarse_pose_shift_max": {"deg": max(d for d, _ in coarse_shift),
-                                                       "mm": max(mm for _, mm in coarse_shift)},
+                "registration_coarse_pose_shift_max": {"millideg": max(d for d, _ in coarse_shift),
+                                                       "um": max(mm for _, mm in coarse_shift)},
                 "tsdf_integrate_ms_per_view": tsdf["wall_ms"], "tsdf_integrate_cpu_ms_per_view": tsdf["cpu_ms"],
                 "tsdf_integration": tsdf,
                 "frame_formats": formats,

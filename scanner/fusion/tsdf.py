@@ -21,12 +21,17 @@ projected with :meth:`CameraModel.project`, which applies the calibrated
 distortion exactly, so no undistorted depth image is ever resampled.
 
 The projective update is one compiled pass over the voxels of the view's
-blocks (:func:`scanner.fusion.tsdf_kernel.integrate_blocks`), and the blocks
-near the view's points are found by another
-(:func:`scanner.fusion.tsdf_kernel.mark_blocks`); the numpy version of both
-(about 0.11 s a 1280x1024 view) is kept as the reference of
-``tests/scanner/test_kernels_reference.py``, which the compiled one matches
-bit for bit.
+blocks (:func:`scanner.fusion.tsdf_kernel.integrate_blocks`), which tests each
+voxel against the view's *depth window* (the depth of the usable pixels in their
+bounding box, NaN elsewhere: one load instead of three), written by one pass over
+the pixels that also finds the blocks near the view's points
+(:func:`scanner.fusion.tsdf_kernel.view_pixels`, :func:`~scanner.fusion.tsdf_kernel.mark_blocks`);
+both split their work between the kernel threads (:mod:`scanner.threads`). The
+numpy version (about 0.11 s a 1280x1024 view) is kept as the reference of
+``tests/scanner/test_kernels_reference.py``, which the compiled one matches bit
+for bit. Open3D's ``VoxelBlockGrid`` keeps the storage: its hash map finds a view's
+1,500 blocks in 0.3 ms and its attributes are numpy views without a copy, so a
+block cache of our own would save nothing measurable (profile in the kernel module).
 
 Signed distances are projective: ``sdf = depth(pixel) - z(voxel)`` along the
 optical axis (positive in front of the surface, i.e. in free space), with the
@@ -230,17 +235,16 @@ class TsdfVolume:
         # The attribute arrays are fetched after activation: a rehash reallocates them.
         tsdf = self._vbg.attribute("tsdf").numpy().reshape(-1)
         weight = self._vbg.attribute("weight").numpy().reshape(-1)
-        fresh = new_buf.numpy()[is_new.numpy()].astype(np.int64)  # recycled memory: clear it
+        fresh = new_buf.numpy()[is_new.numpy()].astype(np.int64)  # recycled memory: clear it, block by block
         if fresh.size:
-            fresh_voxels = (fresh[:, None] * _BLOCK_RESOLUTION**3 + np.arange(_BLOCK_RESOLUTION**3)).ravel()
-            tsdf[fresh_voxels] = 0.0
-            weight[fresh_voxels] = 0.0
+            tsdf.reshape(-1, _BLOCK_RESOLUTION**3)[fresh] = 0.0
+            weight.reshape(-1, _BLOCK_RESOLUTION**3)[fresh] = 0.0
         buffers = buf.numpy().astype(np.int64).ravel()
         colours, colour_attr = _NO_COLOUR, _NO_COLOUR_ATTR
         if self.colour:
             colour_attr = self._vbg.attribute("colour").numpy().reshape(-1, 4)
             if fresh.size:
-                colour_attr[fresh_voxels] = 0.0
+                colour_attr.reshape(-1, _BLOCK_RESOLUTION**3, 4)[fresh] = 0.0
             h, w = scan.valid.shape
             colours = (np.full((h, w, 3), np.nan, np.float32) if scan.colour is None
                        else np.ascontiguousarray(scan.colour, np.float32))

@@ -21,7 +21,11 @@ inside the bounding box of the usable pixels, NaN elsewhere; one float32 load th
 answers "usable and in the truncation band" (``depth - z >= -truncation``, false for
 NaN) without a branch, and the loop vectorises with gathers. Only the voxels that
 pass load their weight (and colour). The same pass finds the usable pixels' cells
-for the block search (:func:`mark_blocks`), so the image is read once.
+for the block search (:func:`mark_blocks`), so the image is read once. Measured on one
+thread (CPU time, 16 views): the update 7.3 -> 5.8 ms a view, of which the row's test is
+now 2.5-3.4 ms and the updates of the voxels that passed the rest (scalar: with its
+stores the loop would not vectorise, and branch-free selects were no faster); the block
+search 3 -> 2.3 ms (the pixels read once, the window written in the same pass).
 
 Colour: with a ``colour_attr`` of four columns per voxel, each updated voxel
 blends ``(r, g, b, 1)`` of its pixel's ``colours`` where the voxel is within the

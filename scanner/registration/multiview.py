@@ -121,12 +121,14 @@ class RegistrationOptions:
     voxel_m : float
         Voxel size of the downsampling before ICP.
     coarse_voxel_m : float or None
-        Voxel of the clouds the ICP stages before the last run on (each view's
+        Voxel of the clouds the first ``coarse_stages`` ICP stages run on (each view's
         downsampled once more, once for all its pairs:
         :func:`scanner.registration.pairwise_icp.coarse_cloud`); the last stage runs
-        on ``voxel_m``. Half the ICP time, poses within the last stage's convergence
-        tolerance of those without it (see :mod:`scanner.registration.pairwise_icp`).
-        None (default): every stage on ``voxel_m``.
+        on ``voxel_m``. Up to half the ICP time, poses within the stages' convergence
+        tolerance of those without it, but not the same mesh (see
+        :mod:`scanner.registration.pairwise_icp`). None (default): every stage on ``voxel_m``.
+    coarse_stages : int
+        How many of the first stages run on the coarse clouds (at most all but the last).
     max_distances_m : tuple of float
         Correspondence distances of the coarse-to-fine ICP stages, decreasing;
         the first must exceed the largest expected initial misalignment, the
@@ -204,6 +206,7 @@ class RegistrationOptions:
 
     voxel_m: float = 0.0015
     coarse_voxel_m: float | None = None
+    coarse_stages: int = 1
     max_distances_m: tuple[float, ...] = (0.008, 0.004, 0.002)
     max_iterations: int = 30
     estimation: Estimation = "symmetric"
@@ -239,6 +242,9 @@ class RegistrationOptions:
             raise ValueError(f"voxel_m must be positive, got {self.voxel_m}")
         if self.coarse_voxel_m is not None and not self.coarse_voxel_m > 0:
             raise ValueError(f"coarse_voxel_m must be positive or None, got {self.coarse_voxel_m}")
+        if self.coarse_voxel_m is not None and not 1 <= self.coarse_stages < len(d):
+            raise ValueError(f"coarse_stages must be from 1 to {len(d) - 1} (all ICP stages but the last, "
+                             f"which runs on voxel_m), got {self.coarse_stages}")
         sigmas = {"turntable_tilt_sigma_deg": self.turntable_tilt_sigma_deg,
                   "turntable_sigma_m": self.turntable_sigma_m, "icp_min_residual_m": self.icp_min_residual_m,
                   "line_process_chi2": self.line_process_chi2}
@@ -398,7 +404,8 @@ def _edge_list(n: int, options: RegistrationOptions) -> list[tuple[int, int, Edg
 def icp_settings(opt: RegistrationOptions) -> dict:
     """The keyword arguments of :func:`scanner.registration.pairwise_icp.align_pair` for ``opt``."""
     return {"max_distances_m": tuple(opt.max_distances_m), "max_iterations": opt.max_iterations,
-            "robust_kernel": opt.robust_kernel, "estimation": opt.estimation, "coarse_voxel_m": opt.coarse_voxel_m}
+            "robust_kernel": opt.robust_kernel, "estimation": opt.estimation, "coarse_voxel_m": opt.coarse_voxel_m,
+            "coarse_stages": opt.coarse_stages}
 
 
 def ring_pairs(n: int, view: int, options: RegistrationOptions) -> list[tuple[int, int]]:

@@ -11,16 +11,23 @@ call), the stages costing about the same, and a fourth search to evaluate the re
 That evaluation is gone: open3d's own result is evaluated at the final transformation
 (the poses are those of the separate evaluation to 2e-12 mm on the demo's views).
 
-``coarse_voxel_m`` (off by default) runs the stages before the last on clouds
+``coarse_voxel_m`` (off by default) runs the first ``coarse_stages`` stages on clouds
 downsampled again to a coarser voxel (3 mm: a quarter of the points), which only bring
-the last stage its start; the last stage, its distance, iterations and convergence
-criteria are unchanged. ICP's CPU time falls by half (3.3 s -> 1.75 s for the demo's
-16 views). It is off because the last stage stops within its convergence tolerance of
-its fixed point, so another start moves the result within that tolerance: on the demo's
-views by 0.0004 deg and 2 um at most per view (median 0.0002 deg, 0.9 um), and the fused
-mesh by 0.05 um at the median but up to 0.19 mm where a marching-cubes cell flipped (4
-more vertices); its accuracy against the truth is the same (median 0.0280 mm, F-score
-0.9919 against 0.9921), but the demo's figures would no longer be bit-for-bit today's.
+the later stages their start; the last stage, its distance, iterations and convergence
+criteria are unchanged. It is off because each stage stops within its convergence
+tolerance of its fixed point, so another start moves the result within that tolerance,
+and the fused mesh does not forgive even that: a voxel whose projection lands on the
+other side of a pixel boundary changes its distance, and a vertex near it moves by up to
+a voxel. Measured on the pipeline benchmark's Gray-code session (16 views at 1280 px,
+registration CPU time under load; the mesh against today's):
+
+* the first stage coarse: 1.59 s of CPU instead of 1.99 s; poses within 1.2e-5 deg and
+  0.05 um (at the working volume's corners) of today's; the mesh's 94,144 vertices the
+  same to 0.015 um but for a few, which moved by up to 45 um;
+* every stage but the last coarse: 1.08 s of CPU (and 2.1x less ICP time on its own);
+  poses within 0.0004 deg and 2 um; the mesh within 0.05 um at the median, up to 0.19 mm
+  where a cell flipped (4 more vertices); against the truth the same figures (median
+  0.0280 mm, F-score 0.9919 against 0.9921, genus 0).
 """
 
 from __future__ import annotations
@@ -128,7 +135,7 @@ def _estimation(estimation: Estimation, robust_kernel: RobustKernel,
 def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, *,
                max_distances_m: tuple[float, ...], max_iterations: int = 30,
                robust_kernel: RobustKernel = "tukey",
-               estimation: Estimation = "symmetric", coarse_voxel_m: float | None = None,
+               estimation: Estimation = "symmetric", coarse_voxel_m: float | None = None, coarse_stages: int = 1,
                coarse: tuple[o3d.geometry.PointCloud, o3d.geometry.PointCloud] | None = None) -> PairwiseAlignment:
     """Coarse-to-fine ICP of ``source`` onto ``target``, starting at the identity.
 
@@ -146,8 +153,10 @@ def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
         Symmetric point-to-plane (Rusinkiewicz 2019, both normals) or classic
         point-to-plane (target normals).
     coarse_voxel_m : float, optional
-        Run the stages before the last on the clouds downsampled to this voxel
+        Run the first ``coarse_stages`` stages on the clouds downsampled to this voxel
         (:func:`coarse_cloud`); None: every stage on the clouds as given.
+    coarse_stages : int
+        How many stages, at most all but the last.
     coarse : (source, target) clouds, optional
         Those coarse clouds, computed before (e.g. once per view for all its pairs).
 
@@ -163,12 +172,13 @@ def align_pair(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
         return empty
     criteria = _reg.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=max_iterations)
     first = (source, target)
-    if coarse_voxel_m is not None and len(max_distances_m) > 1:
+    n_coarse = min(coarse_stages, len(max_distances_m) - 1) if coarse_voxel_m is not None else 0
+    if n_coarse > 0:
         first = coarse or (coarse_cloud(source, voxel_m=coarse_voxel_m), coarse_cloud(target, voxel_m=coarse_voxel_m))
         if len(first[0].points) == 0 or len(first[1].points) == 0:
             first = (source, target)
     for k, d in enumerate(max_distances_m):
-        src, tgt = first if k < len(max_distances_m) - 1 else (source, target)
+        src, tgt = first if k < n_coarse else (source, target)
         res = _reg.registration_icp(src, tgt, d, t, _estimation(estimation, robust_kernel, d), criteria)
         t = np.asarray(res.transformation)
     # open3d's result is evaluated at its final transformation (the correspondences of the

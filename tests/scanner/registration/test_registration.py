@@ -312,7 +312,8 @@ def test_coarse_stages_on_coarser_clouds_land_near_the_same_poses(truth, refined
     made = []
     real = alignment_cache.coarse_cloud
     monkeypatch.setattr(alignment_cache, "coarse_cloud", lambda *a, **k: made.append(1) or real(*a, **k))
-    coarse = register_views(initial, options=dataclasses.replace(POOR_TURNTABLE, coarse_voxel_m=0.004))
+    coarse = register_views(initial, options=dataclasses.replace(POOR_TURNTABLE, coarse_voxel_m=0.004,
+                                                                  coarse_stages=2))
     assert len(made) == len(initial)                     # one coarse cloud per view, not per pair
     for a, b, t in zip(coarse.poses, result.poses, truth):
         d, mm = _pose_error(a, b)
@@ -322,3 +323,5 @@ def test_coarse_stages_on_coarser_clouds_land_near_the_same_poses(truth, refined
     assert all(e.accepted for e in coarse.edges)
     with pytest.raises(ValueError, match="coarse_voxel_m"):
         RegistrationOptions(coarse_voxel_m=0.0)
+    with pytest.raises(ValueError, match="coarse_stages"):
+        RegistrationOptions(coarse_voxel_m=0.003, coarse_stages=3)   # the last stage stays on voxel_m
