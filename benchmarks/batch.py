@@ -10,7 +10,8 @@ that time with the evaluation against the ground truth. Every batch mesh is
 compared with its reference (same vertex count, vertices within 1e-9 m, same
 triangles). The last stdout line is one JSON object (keys in benchmarks/README.md).
 
-    python benchmarks/batch.py [--sessions 8] [--views 8] [--camera-width 320] [--runs 3] [--keep DIR]
+    python benchmarks/batch.py [--sessions 8] [--views 8] [--camera-width 320] [--rig-profile ideal]
+                               [--runs 3] [--keep DIR] [--no-scheduler]
 """
 
 from __future__ import annotations
@@ -39,14 +40,18 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def capture(root: Path, n: int, views: int, width: int) -> list[Path]:
+def capture(root: Path, n: int, views: int, width: int, profile: str = "ideal") -> list[Path]:
+    """``n`` sessions of the simulated rig (``profile``: the ideal rig by default, as the batch tests use:
+    a session captured by ``scanner scan`` without the demo's latency measurement keeps few points on
+    the realistic rig, and registration aligns none of its view pairs, so its work is not a scan's)."""
     from scanner.demo.run import DemoOptions, rig_text
     from scanner.sessions.start import start_scan
 
     sessions = []
     for seed in range(n):
         rig = root / f"rig_{seed}.toml"
-        rig.write_text(rig_text(DemoOptions(out_dir=root, views=views, camera_width=width, seed=seed), "gray", None))
+        rig.write_text(rig_text(DemoOptions(out_dir=root, views=views, camera_width=width, seed=seed,
+                                            rig_profile=profile), "gray", None))
         out = root / "sessions" / f"vase_{seed}"
         if not (out / "session.json").exists():
             start_scan(rig, out, progress=False)
@@ -101,6 +106,12 @@ def per_stage(summary) -> dict:
             "cpu_s_per_session_total": statistics.median(r.cpu_s for r in rows)}
 
 
+def busy_fraction(summary) -> float:
+    """Mean over the workers of the fraction of the graph's wall time each spent running tasks."""
+    busy = summary.worker_busy_s()
+    return statistics.mean(busy.values()) / summary.wall_s if busy and summary.wall_s > 0 else 0.0
+
+
 def ideal_makespan(rows, workers: int) -> float:
     """The graph's makespan on ``workers`` dedicated cores if every task took its measured CPU time and
     nothing else did (no overhead): list scheduling with the batch's priorities
@@ -137,6 +148,8 @@ def main() -> int:
     ap.add_argument("--sessions", type=int, default=8)
     ap.add_argument("--views", type=int, default=8)
     ap.add_argument("--camera-width", type=int, default=320)
+    ap.add_argument("--rig-profile", default="ideal", choices=("ideal", "realistic", "harsh"),
+                    help="the simulated rig's profile (sessions already in --keep DIR are reused as they are)")
     ap.add_argument("--runs", type=int, default=3, help="timed batches per worker count")
     ap.add_argument("--keep", type=Path, default=None, help="keep sessions and results here (reused if present)")
     ap.add_argument("--no-scheduler", action="store_true", help="skip the separate scheduler and workers")
@@ -151,11 +164,12 @@ def main() -> int:
         root = Path(tmp.name)
     root.mkdir(parents=True, exist_ok=True)
     result: dict = {"sessions": args.sessions, "views": args.views, "camera_width": args.camera_width,
+                    "rig_profile": args.rig_profile,
                     "runs": args.runs, "cores": os.cpu_count()}
     t = time.perf_counter()
-    sessions = capture(root, args.sessions, args.views, args.camera_width)
+    sessions = capture(root, args.sessions, args.views, args.camera_width, args.rig_profile)
     result["capture_s"] = time.perf_counter() - t
-    frames = sum(len(list((s / "frames").rglob("*.png"))) for s in sessions)
+    frames = sum(1 for s in sessions for f in (s / "frames").rglob("*") if f.suffix in (".png", ".tif", ".tiff"))
     result["frames_per_session"] = frames / len(sessions)
     result["frame_bytes_per_session"] = statistics.median(_bytes(s / "frames") for s in sessions)
     log(f"{len(sessions)} sessions captured ({result['capture_s']:.0f} s); references with scanner reconstruct")
@@ -167,6 +181,9 @@ def main() -> int:
     walls: dict[int, list[float]] = {1: [], 2: []}
     loads: dict[int, list[float]] = {1: [], 2: []}
     startup: dict[int, list[float]] = {1: [], 2: []}
+    cpu: dict[int, list[float]] = {1: [], 2: []}
+    busy: dict[int, list[float]] = {1: [], 2: []}
+    ideal: dict[int, list[float]] = {1: [], 2: []}
     checks, stages = {}, {}
     for run in range(args.runs):
         for workers in (1, 2):
@@ -175,19 +192,35 @@ def main() -> int:
             walls[workers].append(summary.wall_s)
             startup[workers].append(summary.startup_s)
             loads[workers].append(load)
+            cpu[workers].append(sum(r.cpu_s for r in summary.rows))
+            busy[workers].append(busy_fraction(summary))
+            ideal[workers].append(ideal_makespan(summary.rows, 1) / ideal_makespan(summary.rows, 2))
             checks[workers] = identical(out, sessions, refs)
             if workers == 1 and run == 0:
                 stages = per_stage(summary)
-                result["ideal_speedup_2_over_1_from_task_cpu"] = ideal_makespan(summary.rows, 1) / \
-                    ideal_makespan(summary.rows, 2)
-            log(f"run {run + 1}/{args.runs}, {workers} worker(s): {summary.wall_s:.1f} s (load {load:.1f}); "
-                f"identical: {checks[workers]['all_identical']}")
+            log(f"run {run + 1}/{args.runs}, {workers} worker(s): {summary.wall_s:.1f} s "
+                f"(+{summary.startup_s:.1f} s start-up; tasks {cpu[workers][-1]:.1f} s CPU, workers busy "
+                f"{100 * busy[workers][-1]:.0f}%; load {load:.1f}); identical: {checks[workers]['all_identical']}")
     median = {w: statistics.median(v) for w, v in walls.items()}
+    with_startup = {w: [a + b for a, b in zip(walls[w], startup[w])] for w in walls}
     result["local_cluster"] = {
         f"{w}_workers": {"wall_s_median": median[w], "wall_s_runs": walls[w], "startup_s_runs": startup[w],
+                         "wall_with_startup_s_median": statistics.median(with_startup[w]),
+                         "task_cpu_s_median": statistics.median(cpu[w]), "task_cpu_s_runs": cpu[w],
+                         "workers_busy_fraction_median": statistics.median(busy[w]),
                          "load_average_at_start": loads[w], "meshes": checks[w]} for w in (1, 2)}
     result["speedup_2_over_1"] = median[1] / median[2]
     result["speedup_runs"] = [a / b for a, b in zip(walls[1], walls[2])]
+    result["speedup_2_over_1_with_startup"] = statistics.median(with_startup[1]) / statistics.median(with_startup[2])
+    # The graph's own limit from the tasks' CPU times (of the 1-worker runs, and of the 2-worker runs,
+    # whose tasks each take a little longer: two processes share the caches and memory).
+    result["ideal_speedup_2_over_1_from_task_cpu"] = statistics.median(ideal[1])
+    result["ideal_speedup_2_over_1_from_task_cpu_of_2_worker_runs"] = statistics.median(ideal[2])
+    # What a quiet machine would show if each task's wall time were its CPU time and idle time
+    # scaled with it: CPU / busy fraction per worker, 1 worker over 2 (load-independent, unlike walls).
+    result["speedup_2_over_1_from_cpu_and_idle"] = \
+        (statistics.median(cpu[1]) / statistics.median(busy[1])) / \
+        (statistics.median(cpu[2]) / 2 / statistics.median(busy[2]))
     result["per_stage_1_worker"] = stages
     result["sessions_per_hour_2_workers"] = 3600.0 * args.sessions / median[2]
 

@@ -10,6 +10,8 @@ undistortion is OpenCV's iterative solver with a tight stopping criterion.
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import cv2
@@ -17,6 +19,15 @@ import numpy as np
 
 # Iterate until the reprojection error is below 1e-7 px (a handful of steps for mild distortion).
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-7)
+
+# Pixel rays of the last few models, by their parameters (a process-wide cache beside each model's
+# own): a process that opens the same calibration again, as a ``scanner batch`` worker does for
+# every view task of a session, gets the rays without undistorting every pixel again (at 320x256
+# that undistortion was half the CPU of a view's task). Keyed by the parameters, not the object,
+# so a model whose K or dist changed gets its own rays. A few entries: 16 MB a 1280x1024 camera.
+_RAYS_BY_PARAMETERS: OrderedDict[tuple, np.ndarray] = OrderedDict()
+_RAYS_CACHE_ENTRIES = 4
+_RAYS_LOCK = threading.Lock()
 
 
 @dataclass(eq=False)
@@ -137,13 +148,24 @@ class CameraModel:
     def pixel_rays(self) -> np.ndarray:
         """Ray directions ``(x/z, y/z, 1)`` through every pixel centre, shape (H, W, 3), float32.
 
-        Computed once per model and cached; treat the result as read-only.
+        Computed once per model (and shared by models with the same parameters in this process);
+        read-only.
         """
         if self._rays is None:
-            ys, xs = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
-            n = self.undistort_pixels(np.stack([xs, ys], axis=-1))
-            rays = np.concatenate([n, np.ones(n.shape[:-1] + (1,))], axis=-1).astype(np.float32)
-            rays.setflags(write=False)
+            key = (int(self.width), int(self.height), self.K.tobytes(), self.dist.tobytes())
+            with _RAYS_LOCK:
+                rays = _RAYS_BY_PARAMETERS.get(key)
+                if rays is not None:
+                    _RAYS_BY_PARAMETERS.move_to_end(key)
+            if rays is None:
+                ys, xs = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+                n = self.undistort_pixels(np.stack([xs, ys], axis=-1))
+                rays = np.concatenate([n, np.ones(n.shape[:-1] + (1,))], axis=-1).astype(np.float32)
+                rays.setflags(write=False)
+                with _RAYS_LOCK:
+                    _RAYS_BY_PARAMETERS[key] = rays
+                    while len(_RAYS_BY_PARAMETERS) > _RAYS_CACHE_ENTRIES:
+                        _RAYS_BY_PARAMETERS.popitem(last=False)
             self._rays = rays
         return self._rays
 

@@ -11,6 +11,23 @@ several.
 An existing scheduler (``tcp://host:8786``): its workers must have this
 package installed (the same version) and see the sessions' paths; start
 them with ``dask worker ADDRESS --nthreads 1 --nworkers N`` on each machine.
+
+Either way every worker is warmed before the graph is submitted
+(:mod:`scanner.batch.warm`: imports and Numba's compiler loaded once per
+worker process, counted as start-up).
+
+The scheduler of a local cluster sends every ready task to a worker at once
+(``distributed.scheduler.worker-saturation: inf``) rather than holding the
+view tasks back in its queue, 1.1 per worker thread at a time (Dask's
+default, which protects memory from graphs whose first tasks make large
+results; a batch's tasks return a few hundred bytes). Held back, a view
+task waits on the scheduler while a session's fusion, ready and already on
+the worker, runs before it whatever the priorities say: the batch then ended
+with the last session's fusion running alone (10% of a 2-worker run's wall
+time idle on one worker, measured here; 3.5-7% with every task sent).
+Start a scheduler for batches the same way:
+``DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION=inf dask scheduler``
+(:func:`dask_processes` does).
 """
 
 from __future__ import annotations
@@ -29,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from calibration.errors import ScannerError
+from scanner.batch.warm import warm_workers
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +104,7 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None,
                 dashboard_address: str = "127.0.0.1:8787") -> Iterator[tuple[object, ClusterInfo]]:
     """A :class:`distributed.Client` on the scheduler at ``scheduler``, or on a new local cluster of
     ``workers`` processes (default: one per core), and what it is."""
+    import dask
     from distributed import Client, LocalCluster
 
     # Dask logs every connection at INFO; below the CLI's -vv only its warnings matter here.
@@ -99,13 +118,16 @@ def dask_client(*, scheduler: str | None = None, workers: int | None = None,
                                f"'dask scheduler' and give its address (tcp://HOST:8786)") from None
         with client:
             check_workers(client)
+            warm_workers(client)
             yield client, describe(client, "scheduler")
         return
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=dashboard_address, silence_logs=logging.ERROR) as cluster, \
+    with dask.config.set(SCHEDULER_CONFIG), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=dashboard_address, silence_logs=logging.ERROR) as cluster, \
             Client(cluster, set_as_default=False) as client:
         check_workers(client)
+        warm_workers(client)
         yield client, describe(client, "local")
 
 
@@ -119,6 +141,12 @@ class DaskProcesses:
     workers: list[subprocess.Popen]
     log_dir: Path
 
+
+#: The scheduler settings a batch wants (see the module's docstring): every ready task sent to a worker
+#: at once, so the workers run them in the batch's priority order.
+SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": "inf"}
+#: The same, for a scheduler started as a process (``dask scheduler``).
+SCHEDULER_ENV = {"DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "inf"}
 
 #: What Dask's nanny sets in the workers it starts: one thread per worker process for OpenMP and BLAS.
 ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -146,7 +174,8 @@ def dask_processes(workers: int, *, nanny: bool = True, dashboard: bool = False,
 
     def start(name: str, argv: list[str]) -> subprocess.Popen:
         with open(log_dir / f"{name}.log", "wb") as out:
-            proc = subprocess.Popen(dask + argv, stdout=out, stderr=subprocess.STDOUT, env=env,
+            proc = subprocess.Popen(dask + argv, stdout=out, stderr=subprocess.STDOUT,
+                                    env={**env, **SCHEDULER_ENV} if name == "scheduler" else env,
                                     stdin=subprocess.DEVNULL)
         started.append(proc)
         return proc

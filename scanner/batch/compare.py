@@ -60,6 +60,10 @@ def mesh_difference(vertices_a: np.ndarray, triangles_a: np.ndarray, vertices_b:
     counts = ((len(va), len(vb)), (len(ta), len(tb)))
     if len(va) != len(vb) or len(va) == 0:
         return MeshDifference(*counts, None, False, False)
+    if np.array_equal(va, vb) and np.array_equal(ta, tb):
+        # The same lists: identical, even where a mesh has two vertices at one position (which no
+        # nearest-vertex matching can pair one-to-one; a 640 px session's mesh had one such pair).
+        return MeshDifference(*counts, 0.0, True, True)
     d_ab, a_to_b = cKDTree(vb).query(va)
     _, b_to_a = cKDTree(va).query(vb)
     one_to_one = bool(np.array_equal(b_to_a[a_to_b], np.arange(len(va))))

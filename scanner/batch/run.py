@@ -11,7 +11,9 @@ the whole session). Sessions are submitted in order, with priorities
 (:func:`priorities`) that run a session's fusion after the next session's
 scans have started: meshes come out one after another while every worker
 stays busy, and the batch does not end with one fusion running alone while
-the other workers wait. A task that raises fails its
+the other workers wait (the scheduler must send ready tasks to the workers
+at once for that, which a local cluster's does: :mod:`scanner.batch.cluster`).
+A task that raises fails its
 session, with the reason in the summary; the other sessions go on. A worker
 lost mid-task (killed, out of memory, its machine gone) is the scheduler's
 business: it runs the task again elsewhere, up to
@@ -33,6 +35,7 @@ from scanner.batch.cluster import ClusterInfo, check_workers, dask_client, descr
 from scanner.batch.plan import Planned, ReconstructionSettings, find_sessions, plan_sessions
 from scanner.batch.storage import Location
 from scanner.batch.summary import DONE, FAILED, SKIPPED, BatchSummary, SessionRow
+from scanner.batch.warm import warm_workers
 from scanner.progress.events import task
 
 log = logging.getLogger(__name__)
@@ -177,6 +180,8 @@ def _row(p: Planned, futures: _SessionFutures | None) -> SessionRow:
     for kind, t in timings:
         row.stage_cpu_s[kind] = row.stage_cpu_s.get(kind, 0.0) + t.cpu_s
         row.task_cpu_s.setdefault(kind, []).append(t.cpu_s)
+        row.tasks.append({"kind": kind, "worker": t.worker, "started": t.started, "wall_s": t.wall_s,
+                          "cpu_s": t.cpu_s})
     row.cpu_s = float(sum(t.cpu_s for _, t in timings))
     if timings:
         start = min(t.started for _, t in timings)
@@ -244,6 +249,7 @@ def run_batch(options: BatchOptions, *, client=None,
         rows = [_row(p, None) for p in planned]
     elif client is not None:
         check_workers(client)
+        warm_workers(client)
         info = describe(client, "given")
         startup = time.perf_counter() - t0
         if announce:

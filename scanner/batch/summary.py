@@ -37,6 +37,9 @@ class SessionRow:
         The same, task by task (a list per kind, in the graph's order).
     stage_s : dict
         The stages' own timings (``registration``, ``fusion_meshing``, and the per-view steps' totals).
+    tasks : list of dict
+        This run's tasks: ``kind``, ``worker`` (host:pid:thread), ``started`` (Unix time), ``wall_s``,
+        ``cpu_s``.
     reason : str or None
         Why it failed (or why it has no median error).
     """
@@ -57,6 +60,7 @@ class SessionRow:
     stage_cpu_s: dict = field(default_factory=dict)
     task_cpu_s: dict = field(default_factory=dict)
     stage_s: dict = field(default_factory=dict)
+    tasks: list = field(default_factory=list)
     reason: str | None = None
 
 
@@ -78,10 +82,20 @@ class BatchSummary:
     def failed(self) -> list[SessionRow]:
         return [r for r in self.rows if r.status == FAILED]
 
+    def worker_busy_s(self) -> dict[str, float]:
+        """Seconds each worker thread (host:pid:thread) spent running this batch's tasks (the rest of
+        ``wall_s`` it was idle: waiting for a task whose inputs were not ready, or for the scheduler)."""
+        busy: dict[str, float] = {}
+        for r in self.rows:
+            for t in r.tasks:
+                busy[t["worker"]] = busy.get(t["worker"], 0.0) + t["wall_s"]
+        return busy
+
     def to_dict(self) -> dict:
         return {"sessions": len(self.rows), "reconstructed": self.count(DONE), "skipped": self.count(SKIPPED),
                 "failed": self.count(FAILED), "wall_s": self.wall_s, "startup_s": self.startup_s,
                 "tasks": self.tasks, "cpu_s": sum(r.cpu_s for r in self.rows),
+                "worker_busy_s": self.worker_busy_s(),
                 "cluster": None if self.cluster is None else asdict(self.cluster), "settings": self.settings,
                 "rows": [asdict(r) for r in self.rows]}
 

@@ -25,6 +25,7 @@ import hashlib
 import json
 import os
 import socket
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ class TaskTiming:
     wall_s: float = 0.0
     cpu_s: float = 0.0              # CPU time of the worker process during the task
     started: float = 0.0            # Unix time
-    worker: str = ""
+    worker: str = ""                # host:pid:thread, the worker thread that ran it
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,8 @@ class EvaluationDone:
 @contextlib.contextmanager
 def _timed() -> Iterator[TaskTiming]:
     use_one_thread()        # one task per worker thread: the kernels' own pools would oversubscribe the cores
-    timing = TaskTiming(started=time.time(), worker=f"{socket.gethostname()}:{os.getpid()}")
+    timing = TaskTiming(started=time.time(),
+                        worker=f"{socket.gethostname()}:{os.getpid()}:{threading.current_thread().name}")
     wall, cpu = time.perf_counter(), time.process_time()
     yield timing
     timing.wall_s = time.perf_counter() - wall

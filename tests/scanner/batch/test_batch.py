@@ -67,6 +67,23 @@ def test_meshes_are_those_of_a_single_reconstruction_and_a_damaged_session_fails
     assert (saved["reconstructed"], saved["failed"], saved["tasks"]) == (2, 1, 3 * (6 + 1 + 1))
 
 
+def test_every_worker_is_warmed_and_its_tasks_are_accounted(first_run, client):
+    """The warm-up plugin (imports and Numba loaded before the graph) is on every worker and stays
+    registered for workers that join later; each task's worker and times are in the summary."""
+    from scanner.batch.warm import WarmUp
+
+    assert all(WarmUp.name in plugins for plugins in client.run(lambda dask_worker: list(dask_worker.plugins))
+               .values())
+    assert WarmUp.name in client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.worker_plugins))
+    summary = first_run.summary
+    done = [r for r in summary.rows if r.status == "reconstructed"]
+    assert all(len(r.tasks) == 6 + 1 + 1 for r in done)
+    assert {t["kind"] for r in done for t in r.tasks} == {"scans", "register_fuse", "evaluate"}
+    busy = summary.worker_busy_s()
+    assert 1 <= len(busy) <= 2 and all(0 < b <= summary.wall_s for b in busy.values())
+    assert sum(t["cpu_s"] for r in done for t in r.tasks) == pytest.approx(sum(r.cpu_s for r in done))
+
+
 def test_a_rerun_skips_the_finished_sessions(first_run, client):
     local = first_run.local
     before = (local / "mesh.ply").stat().st_mtime_ns

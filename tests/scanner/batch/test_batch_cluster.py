@@ -1,6 +1,7 @@
 """``scanner batch --scheduler``: a scheduler and two workers as separate processes, one worker killed
 mid-run; the scheduler runs its task again on the other and both meshes come out, identical to a
-single reconstruction."""
+single reconstruction. And the local cluster ``scanner batch --workers N`` starts: its workers warmed,
+its scheduler sending every ready task at once."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import time
 
 import pytest
 
-from scanner.batch.cluster import dask_processes
+from scanner.batch.cluster import dask_client, dask_processes
 from scanner.batch.compare import mesh_files_difference
 from tests.scanner.batch.conftest import copy_session
 
@@ -49,3 +50,16 @@ def test_cli_on_a_separate_scheduler_survives_a_killed_worker(captured, referenc
     assert any(key.startswith(("scan-", "fuse-")) for key in lost)          # the lost task was one of the batch's
     for session in sessions:
         assert mesh_files_difference(reference_mesh, session / "mesh.ply").identical(1e-9)
+
+
+def test_a_local_cluster_warms_its_workers_and_sends_every_ready_task():
+    pytest.importorskip("distributed")
+
+    def warmed(dask_worker):
+        return "scanner-warm-up" in dask_worker.plugins and "scanner.batch.tasks" in sys.modules \
+            and os.environ.get("SCANNER_THREADS") == "1"
+
+    with dask_client(workers=1, dashboard_address="127.0.0.1:0") as (client, info):
+        assert info.kind == "local" and info.workers == 1
+        assert list(client.run(warmed).values()) == [True]
+        assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.WORKER_SATURATION) == float("inf")
