@@ -106,6 +106,14 @@ def per_stage(summary) -> dict:
             "cpu_s_per_session_total": statistics.median(r.cpu_s for r in rows)}
 
 
+def warm_up_cpu_s(runs: int = 3) -> float:
+    """Median CPU seconds of :func:`scanner.batch.warm.warm_up` in a fresh process (what each worker pays
+    when it joins: the batch counts it as start-up)."""
+    code = "from scanner.batch.warm import warm_up; print(warm_up())"
+    return statistics.median(float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                                                  text=True).stdout.split()[-1]) for _ in range(runs))
+
+
 def busy_fraction(summary) -> float:
     """Mean over the workers of the fraction of the graph's wall time each spent running tasks."""
     busy = summary.worker_busy_s()
@@ -178,6 +186,7 @@ def main() -> int:
     result["result_bytes_per_session"] = statistics.median(
         _bytes(r.parent) for r in refs)
 
+    result["worker_warm_up_cpu_s"] = warm_up_cpu_s()
     walls: dict[int, list[float]] = {1: [], 2: []}
     loads: dict[int, list[float]] = {1: [], 2: []}
     startup: dict[int, list[float]] = {1: [], 2: []}

@@ -1,13 +1,13 @@
 """A worker warmed before it takes tasks: the stages imported, Numba's compiler loaded, one thread.
 
-A fresh worker process pays about 1.7 s of CPU before its first task can do
-any work (measured here at 320x256: 1.2 s importing the stages, Open3D,
-SciPy and Numba when the first task's function is unpickled, then 0.35 s
-inside the first task loading Numba's CPU target, the cached kernels and a
-few codecs). Every worker pays it at the same moment, so it does not shrink
-with more workers: of a 2-worker batch of 8 small sessions (about 5 s of
-work a worker) it was a quarter, and the main reason 2 workers were far from
-twice as fast as 1. :class:`WarmUp` is a Dask worker plugin that pays it
+A fresh worker process pays 1-1.7 s of CPU before its first task can do
+any work (measured here at 320x256 at a load average of 13-17: 1.2 s
+importing the stages, Open3D, SciPy and Numba when the first task's function
+is unpickled, then 0.35 s inside the first task loading Numba's CPU target,
+the cached kernels and a few codecs; :func:`warm_up` alone took 0.9 s at a
+load of 4). Every worker pays it at the same moment, so it does not shrink
+with more workers: in a 2-worker batch of 8 small sessions (7-13 s of CPU a
+worker) it is a fixed 10-16% that a 1-worker batch pays once too. :class:`WarmUp` is a Dask worker plugin that pays it
 when the worker joins, before the graph is submitted: a batch then counts it
 in its cluster start-up (``startup_s`` in the summary), not in the
 reconstruction's wall time, and a worker the scheduler starts later (to
