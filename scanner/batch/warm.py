@@ -22,6 +22,9 @@ only imports and loads what the tasks would.
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
+import sys
 import time
 
 log = logging.getLogger(__name__)
@@ -30,6 +33,8 @@ log = logging.getLogger(__name__)
 def warm_up() -> float:
     """Import and load what the batch tasks use, in this process; returns the CPU seconds it took."""
     cpu = time.process_time()
+    if multiprocessing.parent_process() is not None:     # a worker process of its own (not a test's)
+        _open3d_on_one_thread()
     import numba
 
     from scanner.batch import tasks  # noqa: F401  (the stages, Open3D, SciPy, Numba, OpenCV)
@@ -48,6 +53,34 @@ def warm_up() -> float:
     spent = time.process_time() - cpu
     log.debug("worker warmed in %.2f s CPU", spent)
     return spent
+
+
+def _open3d_on_one_thread() -> None:
+    """Start Open3D's TBB pool with one thread in this process (before any other Open3D work).
+
+    Open3D runs its hash map (the TSDF's block grid) and its parallel loops in a TBB pool that
+    ``OMP_NUM_THREADS=1`` does not limit and no Open3D call sizes, so a batch worker used about
+    1.4 cores and two workers fought over two (measured at 320 px: one worker's tasks took 13.6 s
+    of CPU in 10 s of wall time). TBB sizes its pool once, from the affinity of the thread that
+    starts it, which importing Open3D does: so this thread is bound to one core while Open3D is
+    imported and a tiny hash map runs, then unbound again. N workers then use N cores, as Dask's own one-thread settings for OpenMP and
+    BLAS intend; ``scanner reconstruct`` of one session, outside a batch, keeps every core.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    if "open3d" in sys.modules:         # TBB sized its pool when Open3D was imported: too late
+        log.debug("open3d already imported: its TBB pool keeps its size")
+        return
+    mask = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(mask)})
+    try:
+        import numpy as np
+        import open3d as o3d
+
+        table = o3d.core.HashMap(8, o3d.core.int32, (3,), o3d.core.float32, (1,), device=o3d.core.Device("CPU:0"))
+        table.insert(o3d.core.Tensor(np.zeros((1, 3), np.int32)), o3d.core.Tensor(np.zeros((1, 1), np.float32)))
+    finally:
+        os.sched_setaffinity(0, mask)
 
 
 def _plus_one(x):

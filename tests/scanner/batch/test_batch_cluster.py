@@ -59,7 +59,20 @@ def test_a_local_cluster_warms_its_workers_and_sends_every_ready_task():
         return "scanner-warm-up" in dask_worker.plugins and "scanner.batch.tasks" in sys.modules \
             and os.environ.get("SCANNER_THREADS") == "1"
 
+    def threads_a_hash_map_adds(dask_worker):
+        # Open3D's TBB pool, started by the warm-up on one core, stays one thread (unwarmed: +1 on 2 cores).
+        import numpy as np
+        import open3d as o3d
+
+        before = len(os.listdir(f"/proc/{os.getpid()}/task"))
+        table = o3d.core.HashMap(400_000, o3d.core.int32, (3,), o3d.core.float32, (1,), device=o3d.core.Device("CPU:0"))
+        table.insert(o3d.core.Tensor(np.arange(600_000, dtype=np.int32).reshape(-1, 3)),
+                     o3d.core.Tensor(np.zeros((200_000, 1), np.float32)))
+        return len(os.listdir(f"/proc/{os.getpid()}/task")) - before
+
     with dask_client(workers=1, dashboard_address="127.0.0.1:0") as (client, info):
         assert info.kind == "local" and info.workers == 1
         assert list(client.run(warmed).values()) == [True]
+        if sys.platform.startswith("linux"):
+            assert list(client.run(threads_a_hash_map_adds).values()) == [0]
         assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.WORKER_SATURATION) == float("inf")
