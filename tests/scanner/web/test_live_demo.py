@@ -77,14 +77,16 @@ def test_a_demo_is_watched_live_stage_by_stage(live_demo):
 
 def test_the_real_demo_mesh_is_drawn_in_the_browser(live_demo, browser):
     page = Page(browser, live_demo["url"])
-    page.wait_for("() => document.body.dataset.mesh === 'mesh.ply'")
-    page.js("() => window.scannerViewer.setView('default')")
+    # The page replays the run's events: wait for the finished run's mesh, not a live one shown on the way.
+    page.wait_for("() => document.body.dataset.finished === 'finished' && document.body.dataset.mesh === 'mesh.ply'")
+    page.js("() => window.scannerViewer.ready")
     v = read_ply(live_demo["out"] / "mesh.ply").vertices
+    bounds = page.js("() => window.scannerViewer.boundsMetres()")
+    assert abs(bounds["max"][2] - v[:, 2].max()) < 1e-6, (bounds, v.min(axis=0), v.max(axis=0))
+    page.js("() => window.scannerViewer.setView('default')")
     inside, outside = drawn_where_expected(page, v.min(axis=0), v.max(axis=0))
     # The vase fills much of its bounding box's projection (less than a box would), nothing outside it.
-    assert inside > 0.3 and outside < 0.002
-    bounds = page.js("() => window.scannerViewer.boundsMetres()")
-    assert abs(bounds["max"][2] - v[:, 2].max()) < 1e-6
+    assert inside > 0.3 and outside < 0.002, (inside, outside)
     assert page.outside == [] and page.errors == []
     page.close()
 
