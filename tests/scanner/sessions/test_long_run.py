@@ -34,10 +34,12 @@ def test_long_sessions_keep_memory_bounded_and_stream_frames_to_disk(tmp_path):
         assert r["stations"] == stations
         quarters = r["capture"]["peak_rss_mb_per_quarter"]
         assert len(quarters) == 4 and max(quarters[1:]) < 1.10 * quarters[0], (kind, quarters)
-        # Sharper than 10 % of a process that holds numpy, OpenCV and Open3D: the growth stays under half
-        # of what the frames captured after the first quarter would take if they were kept in memory.
+        # Sharper than 10 % of a process that holds numpy, OpenCV and Open3D: the growth from the first
+        # quarter to the last stays under half of what the frames captured after the first quarter would
+        # take if they were kept in memory. Kept frames accumulate, so they show in the last quarter's
+        # peak; a middle quarter's peak jitters by a few MB (seen: +2.5 MB of 627 MB, then back down).
         kept = 0.75 * stations * r["raw_frame_bytes_per_station"] / 2**20
-        assert r["capture"]["rss_growth_q1_to_end_mb"] < 0.5 * kept, (kind, r["capture"], kept)
+        assert quarters[-1] - quarters[0] < 0.5 * kept, (kind, r["capture"], kept)
         assert [s["on_disk"] for s in r["streamed_to_disk"]] == [s["done"] for s in r["streamed_to_disk"]]
         assert len(r["streamed_to_disk"]) == 4
         assert 0.5 < r["frame_bytes_per_station"] / README_FRAME_BYTES[kind] < 2.0, (kind, r)
