@@ -24,14 +24,13 @@ from __future__ import annotations
 import hashlib
 import threading
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import open3d as o3d
 
 from scanner.geometry.range_scan import RangeScan
 from scanner.registration.pairwise_icp import PairwiseAlignment, align_pair, coarse_cloud, downsample_scan
-from scanner.threads import kernel_threads
+from scanner.threads import kernel_map
 
 
 def _fingerprint(scan: RangeScan) -> str:
@@ -108,11 +107,7 @@ class AlignmentCache:
                 self._pairs[(s, t)] = (settings, a)
             return (s, t), a
 
-        if len(todo) > 1 and kernel_threads() > 1:
-            with ThreadPoolExecutor(kernel_threads()) as pool:
-                out.update(pool.map(run, todo))
-        else:
-            out.update(map(run, todo))
+        out.update(kernel_map(run, todo))
         return {p: out[p] for p in pairs}
 
     def prefetch(self, scans: dict[int, RangeScan], pairs: Iterable[tuple[int, int]], *, voxel_m: float,
