@@ -317,12 +317,12 @@ def main() -> int:
             previous = sum(stages["previous"][s]["wall_ms"] for s in per_view if s in stages["previous"])
             log(f"{method}: registration of {len(recon.scans)} views offline")
             reg_options = default_options(session).registration
-            reg_wall, reg_cpu, reg_runs, _ = timed(lambda: register_views(recon.scans, options=reg_options), args.runs)
+            reg_wall, reg_cpu, reg_runs, default = timed(lambda: register_views(recon.scans, options=reg_options),
+                                                         args.runs)
             coarse_options = dataclasses.replace(reg_options, coarse_voxel_m=2 * reg_options.voxel_m,
                                                  coarse_stages=len(reg_options.max_distances_m) - 1)
             coarse_wall, coarse_cpu, coarse_runs, coarse = timed(
                 lambda: register_views(recon.scans, options=coarse_options), args.runs)
-            default = register_views(recon.scans, options=reg_options)
             coarse_shift = [_pose_shift(a, b) for a, b in zip(coarse.poses, default.poses)]
             log(f"{method}: TSDF integration of {len(recon.scans)} views, {args.runs} runs")
             tsdf = tsdf_integration(recon.scans, session, args.runs)

@@ -127,7 +127,7 @@ def compare_with_reference(vertices: np.ndarray, triangles: np.ndarray, ref_vert
     import open3d as o3d
 
     from calibration import frames
-    from scanner.demo.evaluation import distances_to_mesh, sample_surface
+    from scanner.demo.evaluation import distances_to_mesh, f_score, sample_surface
 
     ours = sample_surface(vertices, triangles, samples, seed=seed + 1)
     ref = sample_surface(ref_vertices, ref_triangles, samples, seed=seed + 2)
@@ -147,19 +147,16 @@ def compare_with_reference(vertices: np.ndarray, triangles: np.ndarray, ref_vert
     fit, to_ref = best
     to_ours = distances_to_mesh(ref, frames.apply(fit, vertices), triangles)
 
-    def f(p: float, r: float) -> float:
-        return 2 * p * r / (p + r) if p + r else 0.0
-
     precision, recall = float(np.mean(to_ref <= threshold_m)), float(np.mean(to_ours <= threshold_m))
     out = {"rigid_alignment_deg": frames.rotation_angle_deg(fit[:3, :3]),
            "rigid_alignment_mm": float(np.linalg.norm(fit[:3, 3]) * 1e3),
            "median_mm": float(np.median(to_ref) * 1e3), "p90_mm": float(np.percentile(to_ref, 90) * 1e3),
-           "precision": precision, "recall_all": recall, "f_score_all": f(precision, recall), "observed": {}}
+           "precision": precision, "recall_all": recall, "f_score_all": f_score(precision, recall), "observed": {}}
     for radius in observed_radii_m:
         mask = observed_mask(ref, input_points, radius_m=radius)
         r = float(np.mean(to_ours[mask] <= threshold_m))
         raw_recall = float(np.mean(observed_mask(ref[mask], input_points, radius_m=threshold_m)))
         out["observed"][f"{radius * 1e3:g}mm"] = {
-            "share_of_reference": float(mask.mean()), "recall": r, "f_score": f(precision, r),
+            "share_of_reference": float(mask.mean()), "recall": r, "f_score": f_score(precision, r),
             "recall_of_the_raw_input_points": raw_recall}
     return out

@@ -82,6 +82,11 @@ class AccuracyReport:
         return d
 
 
+def f_score(precision: float, recall: float) -> float:
+    """The harmonic mean of precision and recall (completeness); 0 when both are 0."""
+    return 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+
+
 def sample_surface(vertices: np.ndarray, triangles: np.ndarray, count: int, *,
                    seed: int = 0) -> np.ndarray:
     """``count`` points uniformly distributed by area on a triangle mesh, (count, 3) float64.
@@ -146,7 +151,7 @@ def evaluate_mesh(vertices: np.ndarray, triangles: np.ndarray, truth_vertices: n
     to_recon = distances_to_mesh(truth_pts, vertices, triangles)
     precision = float(np.mean(to_truth <= threshold))
     completeness = float(np.mean(to_recon <= threshold))
-    f = 2 * precision * completeness / (precision + completeness) if precision + completeness > 0 else 0.0
+    f = f_score(precision, completeness)
     return AccuracyReport(float(np.median(to_truth)), float(np.percentile(to_truth, 90)),
                           float(np.median(to_recon)), float(np.percentile(to_recon, 90)),
                           precision, completeness, float(f), threshold, diagonal, samples, False)
@@ -254,7 +259,7 @@ def evaluate_observed(vertices: np.ndarray, triangles: np.ndarray, measured: np.
     to_recon = distances_to_mesh(truth_pts, vertices, measured_t)
     precision = float(np.mean(acc <= threshold))
     completeness = float(np.mean(to_recon <= threshold))
-    f = 2 * precision * completeness / (precision + completeness) if precision + completeness > 0 else 0.0
+    f = f_score(precision, completeness)
     return ObservedReport(float(np.median(acc)), float(np.percentile(acc, 90)), completeness,
                           float(np.median(to_recon)), precision, float(f), observed_share,
                           None if synth is None else float(np.median(synth)), threshold, diagonal)
