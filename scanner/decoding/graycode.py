@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -44,7 +45,7 @@ import numpy as np
 from calibration.errors import ScannerError
 from scanner.decoding.gray_kernel import decode_axis_rows, prepare_rows
 from scanner.decoding.robust import mixed_pixel_mask
-from scanner.threads import kernel_map
+from scanner.threads import kernel_threads
 
 log = logging.getLogger(__name__)
 
@@ -350,7 +351,13 @@ def decode_gray_code(frames: np.ndarray | list[np.ndarray], sequence: GrayCodeSe
         rows = slice(r0, min(r0 + _STRIP_ROWS, h))
         _decode_rows(stack, white, black, axes, options, scale, res, rows, xor, luts)
 
-    kernel_map(strip, range(0, h, _STRIP_ROWS))
+    starts = range(0, h, _STRIP_ROWS)
+    if len(starts) > 1 and kernel_threads() > 1:
+        with ThreadPoolExecutor(kernel_threads()) as pool:
+            list(pool.map(strip, starts))
+    else:
+        for r0 in starts:
+            strip(r0)
     if options.min_neighbour_modulation_fraction is not None:
         mixed = ~mixed_pixel_mask(stack[white], stack[black], fraction=options.min_neighbour_modulation_fraction)
         for coord, valid in ((res.column, res.column_valid), (res.row, res.row_valid)):

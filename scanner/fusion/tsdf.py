@@ -50,6 +50,8 @@ colour, and ``rgb / share`` the weighted mean colour of those views alone
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import open3d as o3d
 
@@ -59,12 +61,26 @@ from scanner.fusion.meshing import canonical_order
 from scanner.fusion.tsdf_kernel import integrate_blocks, mark_blocks, usable_rows, view_pixels
 from scanner.geometry.projection import projection_constants
 from scanner.geometry.range_scan import RangeScan
-from scanner.threads import kernel_map, kernel_threads
+from scanner.threads import kernel_threads
 
 _BLOCK_RESOLUTION = 8  # voxels per block edge (Open3D's usual value)
 _DENSE_GRID_LIMIT = 50_000_000  # cells; above this the block set is found by np.unique
 _NO_COLOUR = np.zeros((1, 1, 0), np.float32)
 _NO_COLOUR_ATTR = np.zeros((1, 0), np.float32)
+_POOL: dict[int, ThreadPoolExecutor] = {}
+
+
+def _map(fn, items) -> list:
+    """``fn`` over ``items``, in a pool of :func:`scanner.threads.kernel_threads` threads kept for the
+    process (starting threads for every view cost about as much as a small view's update)."""
+    items = list(items)
+    threads = kernel_threads()
+    if threads <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    pool = _POOL.get(threads)
+    if pool is None:
+        pool = _POOL.setdefault(threads, ThreadPoolExecutor(threads, thread_name_prefix="tsdf"))
+    return list(pool.map(fn, items))
 
 
 class TsdfVolume:
@@ -137,7 +153,7 @@ class TsdfVolume:
         h = scan.valid.shape[0]
         count, first, last = (np.empty(h, np.int64) for _ in range(3))
         halves = [0, h // 2, h] if kernel_threads() > 1 else [0, h]
-        kernel_map(lambda p: usable_rows(scan.valid, weights, halves[p], halves[p + 1], count, first, last),
+        _map(lambda p: usable_rows(scan.valid, weights, halves[p], halves[p + 1], count, first, last),
              range(len(halves) - 1))
         rows = np.flatnonzero(count)
         if rows.size == 0:
@@ -158,7 +174,7 @@ class TsdfVolume:
             view_pixels(scan.points, scan.valid, weights, tt_from_cam, cell_m, r0, c0, cuts[p], cuts[p + 1],
                         int(offsets[cuts[p]]), depth, cells, bounds[p])
 
-        kernel_map(run, range(parts))
+        _map(run, range(parts))
         both = np.stack(bounds)
         return depth, r0, c0, cells, np.stack([both[:, 0].min(axis=0), both[:, 1].max(axis=0)])
 
@@ -238,7 +254,7 @@ class TsdfVolume:
         # Blocks are independent: the kernel threads take a share each (the kernel releases the GIL).
         parts = kernel_threads() if len(keys) > 64 else 1
         cuts = [len(keys) * p // parts for p in range(parts + 1)]
-        counts = kernel_map(lambda p: integrate_blocks(keys, buffers, cuts[p], cuts[p + 1], *args), range(parts))
+        counts = _map(lambda p: integrate_blocks(keys, buffers, cuts[p], cuts[p + 1], *args), range(parts))
         self.views_integrated += 1
         return int(sum(counts))
 

@@ -24,13 +24,14 @@ from __future__ import annotations
 import hashlib
 import threading
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import open3d as o3d
 
 from scanner.geometry.range_scan import RangeScan
 from scanner.registration.pairwise_icp import PairwiseAlignment, align_pair, coarse_cloud, downsample_scan
-from scanner.threads import kernel_map
+from scanner.threads import kernel_threads
 
 
 def _fingerprint(scan: RangeScan) -> str:
@@ -107,7 +108,11 @@ class AlignmentCache:
                 self._pairs[(s, t)] = (settings, a)
             return (s, t), a
 
-        out.update(kernel_map(run, todo))
+        if len(todo) > 1 and kernel_threads() > 1:
+            with ThreadPoolExecutor(kernel_threads()) as pool:
+                out.update(pool.map(run, todo))
+        else:
+            out.update(map(run, todo))
         return {p: out[p] for p in pairs}
 
     def prefetch(self, scans: dict[int, RangeScan], pairs: Iterable[tuple[int, int]], *, voxel_m: float,

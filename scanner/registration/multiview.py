@@ -83,6 +83,7 @@ import itertools
 import logging
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -100,7 +101,7 @@ from scanner.registration.pairwise_icp import (
     PairwiseAlignment,
     RobustKernel,
 )
-from scanner.threads import kernel_map
+from scanner.threads import kernel_threads
 
 _log = logging.getLogger(__name__)
 _reg = o3d.pipelines.registration
@@ -451,8 +452,8 @@ def register_views(scans: Sequence[RangeScan], *, options: RegistrationOptions |
     t0 = time.perf_counter()
     initial = [np.asarray(s.turntable_from_camera, dtype=float) for s in scans]
     cache = cache if cache is not None else AlignmentCache()
-    # open3d's downsampling releases the GIL in part
-    clouds = kernel_map(lambda job: cache.cloud(job[0], job[1], voxel_m=opt.voxel_m), enumerate(scans))
+    with ThreadPoolExecutor(kernel_threads()) as pool:     # open3d's downsampling releases the GIL in part
+        clouds = list(pool.map(lambda job: cache.cloud(job[0], job[1], voxel_m=opt.voxel_m), enumerate(scans)))
     t1 = time.perf_counter()
     _log.info("registration: %d views downsampled to %s points at %.1f mm in %.2f s", n,
               [len(c.points) for c in clouds], opt.voxel_m * 1e3, t1 - t0)
