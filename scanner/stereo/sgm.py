@@ -34,7 +34,7 @@ compares whole processes; OpenCV exposes only its own fixed SGBM pipeline.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -287,6 +287,13 @@ def aggregate(cost: np.ndarray, image: np.ndarray, *, p1: float, p2: float, p2_e
     return total
 
 
+def _plane_options(options: SGMOptions) -> planes.PlaneOptions:
+    """The ``plane_*`` fields of ``options`` as :class:`scanner.stereo.planes.PlaneOptions` (the rest at its defaults)."""
+    given = {f.name: getattr(options, f"plane_{f.name}") for f in fields(planes.PlaneOptions)
+             if hasattr(options, f"plane_{f.name}")}
+    return planes.PlaneOptions(**given)
+
+
 def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: int = 64,
           options: SGMOptions = SGMOptions()) -> DisparityMap:
     """Semi-global matching of a rectified pair (left reference).
@@ -322,11 +329,7 @@ def match(left: np.ndarray, right: np.ndarray, *, min_disp: int = 0, max_disp: i
         t = time.perf_counter()
         result.disparity, replaced = planes.refine_with_planes(
             result.disparity, result.filled, guide, min_disp=min_disp, max_disp=max_disp, occluded=result.occluded,
-            options=planes.PlaneOptions(cell_px=options.plane_cell_px, merge_colour=options.plane_merge_colour,
-                                        min_inliers=options.plane_min_inliers,
-                                        min_inlier_share=options.plane_min_inlier_share,
-                                        inlier_px=options.plane_inlier_px,
-                                        occlusion_slack_px=options.plane_occlusion_slack_px))
+            options=_plane_options(options))
         todo = result.filled & ~replaced
         timings["planes"] = time.perf_counter() - t
     if options.wm_radius > 0 and options.fill:
